@@ -1,0 +1,73 @@
+"""The `bake` command line: arguments -> settings -> pipeline -> files.
+
+Each sub-command lives in its own module under `bake/commands/` and exposes a click command
+named `command`; they are discovered here, so adding a product never edits this file. One
+handler turns the project's own errors into a single `error: ...` line and exit status 1.
+"""
+
+import importlib
+import pkgutil
+import sys
+
+import click
+
+from bake import __version__, commands
+from bake.errors import BakeError
+
+
+class _Group(click.Group):
+    def list_commands(self, ctx):
+        return sorted(_discover())
+
+    def get_command(self, ctx, name):
+        mods = _discover()
+        if name not in mods:
+            return None
+        return importlib.import_module(f"bake.commands.{mods[name]}").command
+
+
+def _discover():
+    """Command name -> module name, without importing the modules (keeps `--help` fast)."""
+    found = {}
+    for info in pkgutil.iter_modules(commands.__path__):
+        if info.name.startswith("_"):
+            continue
+        found[info.name.replace("_", "-")] = info.name
+    return found
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="bake")
+def cli():
+    """Bake image-based lighting assets: layouts, specular chains, irradiance, BRDF tables.
+
+    Any input may be a file OpenImageIO reads or a built-in procedural environment such as
+    `procedural:sky`, `procedural:uniform`, `procedural:direction` or `procedural:axes`.
+    """
+
+
+def main(argv=None):
+    try:
+        cli.main(args=argv, prog_name="bake", standalone_mode=False)
+    except BakeError as exc:
+        click.echo(f"error: {exc.line()}", err=True)
+        sys.exit(1)
+    except click.exceptions.Abort:
+        click.echo("error: interrupted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        click.echo("error: interrupted", err=True)
+        sys.exit(130)
+    except OSError as exc:
+        where = getattr(exc, "filename", None)
+        what = exc.strerror or str(exc)
+        click.echo(f"error: {where}: {what}" if where else f"error: {what}", err=True)
+        sys.exit(1)
+    sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""Warp start-up, the kernel cache, and splitting launches across the CPU cores.
+
+Warp compiles each kernel module once and keeps the object code in its kernel cache; a warm
+start loads it in milliseconds. The cache lives in `$BAKE_CACHE_DIR/warp` (default
+`~/.cache/bake/warp`), so a CLI run never recompiles what an earlier run built.
+
+A CPU launch runs on one thread but releases the GIL, so `launch_split` cuts a launch into
+contiguous index ranges, one Python thread per range (warp-cpu-notes.md: 1.9x on 2 cores).
+Every output element is written by exactly one thread, so the result does not depend on the
+thread count.
+"""
+
+import os
+import sys
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+_lock = threading.Lock()
+_wp = None
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("BAKE_CACHE_DIR")
+    if root:
+        return Path(root)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return Path(xdg) / "bake" if xdg else Path.home() / ".cache" / "bake"
+
+
+def thread_count() -> int:
+    """Threads used for kernel launches: $BAKE_THREADS, else the number of usable cores."""
+    env = os.environ.get("BAKE_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _init_quietly(wp):
+    # Warp's native loader prints a CUDA-driver warning on machines without a GPU; it goes to
+    # the C stderr, so silence file descriptor 2 for the duration of wp.init().
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(devnull)
+        os.close(saved)
+
+
+def warp():
+    """Import and initialise warp once (CPU only, quiet, project kernel cache)."""
+    global _wp
+    with _lock:
+        if _wp is None:
+            import warp as wp
+
+            wp.config.log_level = 40  # errors only: no banner, no per-module load lines
+            wp.config.quiet = True
+            wp.config.enable_backward = False  # no autodiff anywhere: 2.5x faster cold compile
+            wp.config.kernel_cache_dir = str(cache_dir() / "warp")
+            _init_quietly(wp)
+            _wp = wp
+    return _wp
+
+
+def launch_split(kernel, n, inputs, threads=None):
+    """Launch `kernel` over n items as contiguous chunks, one per thread.
+
+    The kernel's last argument must be an `int` offset added to `wp.tid()`; `inputs` holds all
+    the other arguments. Each chunk writes disjoint outputs, so results are bit-identical for
+    any thread count.
+    """
+    wp = warp()
+    if n <= 0:
+        return
+    threads = thread_count() if threads is None else max(1, threads)
+    # A few chunks per thread balance uneven work (sun pixels, pole rows) at ~8 us a launch.
+    chunks = min(n, threads * 4) if threads > 1 else 1
+    bounds = [n * i // chunks for i in range(chunks + 1)]
+    jobs = [(bounds[i], bounds[i + 1] - bounds[i]) for i in range(chunks) if bounds[i + 1] > bounds[i]]
+
+    def run(job):
+        start, count = job
+        wp.launch(kernel, dim=count, inputs=[*inputs, start], device="cpu")
+
+    if threads == 1 or len(jobs) == 1:
+        for job in jobs:
+            run(job)
+        return
+    # Load the module on this thread first so the chunk threads do not race to compile it.
+    run(jobs[0])
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        list(pool.map(run, jobs[1:]))

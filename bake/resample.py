@@ -1,0 +1,55 @@
+"""Convert an EnvMap between layouts with footprint-filtered resampling (kernels/resample.py)."""
+
+import numpy as np
+
+from bake import layouts, runtime
+from bake.chain import build_chain
+from bake.envmap import EnvMap
+from bake.errors import BakeError
+
+# Sub-samples per destination texel side. Each reads a trilinear mip matched to its own
+# footprint, so 2x2 already filters any shrink factor; more only sharpens the footprint shape.
+SUPERSAMPLE = 2
+
+
+def resample(env: EnvMap, to: str, size: int, ss: int = SUPERSAMPLE, chain=None) -> EnvMap:
+    """`env` in layout `to` at `size` (face width; lat-long: the full width)."""
+    wp = runtime.warp()
+    from bake.kernels.resample import make_resample
+
+    lay = layouts.get(to)
+    if size < 1:
+        raise BakeError("--size", f"size {size} is too small (expected at least 1)")
+    h, w = lay.face_shape(size)
+    lay.texel_solid_angle(h, w) if to == "octahedral" else None  # validates the size
+    ch = chain if chain is not None else build_chain(env)
+    n = lay.faces * h * w
+    out = wp.zeros(n, dtype=wp.vec3, device="cpu")
+    kernel = make_resample(env.layout, to)
+    runtime.launch_split(kernel, n, [ch, float(env.width * env.height), w, h, int(ss), out])
+    data = out.numpy().reshape(lay.faces, h, w, 3)
+    return EnvMap(to, data, dict(env.meta))
+
+
+def directions(layout: str, h: int, w: int) -> np.ndarray:
+    """Texel-centre directions (faces, h, w, 3) float32 of a layout."""
+    wp = runtime.warp()
+    from bake.kernels.resample import make_directions
+
+    f = layouts.get(layout).faces
+    out = wp.zeros(f * h * w, dtype=wp.vec3, device="cpu")
+    runtime.launch_split(make_directions(layout), f * h * w, [w, h, out])
+    return out.numpy().reshape(f, h, w, 3)
+
+
+def lookup(env_or_chain, layout: str, dirs: np.ndarray, lod: float = 0.0) -> np.ndarray:
+    """Radiance at directions (..., 3) read from a chain (trilinear at `lod`)."""
+    wp = runtime.warp()
+    from bake.kernels.resample import make_lookup
+
+    ch = build_chain(env_or_chain) if isinstance(env_or_chain, EnvMap) else env_or_chain
+    shape = dirs.shape
+    d = wp.array(np.ascontiguousarray(dirs.reshape(-1, 3), np.float32), dtype=wp.vec3, device="cpu")
+    out = wp.zeros(d.shape[0], dtype=wp.vec3, device="cpu")
+    runtime.launch_split(make_lookup(layout), d.shape[0], [ch, d, float(lod), out])
+    return out.numpy().reshape(shape)

@@ -1,0 +1,270 @@
+"""Float texels -> the bytes of a GPU texel format, with an explicit range policy.
+
+Every container writer (KTX2, DDS) calls `pack_levels`, so the rounding and range rules live here
+once:
+
+* NaN can never be stored: always an error (the ingest stage owns the non-finite policy).
+* Values outside the format's range (above its largest finite value, below its smallest, i.e.
+  below 0 for the unsigned formats, and +-inf) follow `overrange`: "error" (default) raises
+  FormatError naming the count and the limit; "clamp" clamps them and logs the count.
+* Rounding is to nearest (ties to even for the IEEE-like formats; the E5B9G9R9 encoder follows the
+  Khronos algorithm, which rounds half up). Because clamping happens before rounding and the
+  maximum is itself representable, no packed value is ever above the format's maximum.
+
+Bit layouts (Vulkan 1.3, section 49 "Formats", and the Khronos Data Format Specification 1.3):
+
+  B10G11R11_UFLOAT_PACK32   bits 0..10 R (11-bit float), 11..21 G (11-bit), 22..31 B (10-bit)
+  E5B9G9R9_UFLOAT_PACK32    bits 0..8 R, 9..17 G, 18..26 B mantissas, 27..31 shared exponent
+  R16G16B16A16_SFLOAT etc.  IEEE 754 binary16 / binary32 per channel, little-endian, R first
+
+Small unsigned floats (KDF 1.3, section 10.3 "Unsigned 11-bit floating-point numbers" and 10.4
+"Unsigned 10-bit"): 5-bit exponent E (bias 15) and an m-bit mantissa M, no sign:
+  E = 0: M * 2^(-14-m);  0 < E < 31: 2^(E-15) * (1 + M / 2^m);  E = 31: Inf (M = 0) / NaN.
+Largest finite: 11-bit 65024, 10-bit 64512 (binary16: 65504).
+
+Shared exponent (KDF 1.3, section 10.5 "RGB9E5"): N = 9 mantissa bits, B = 15, Emax = 31,
+  value = mantissa * 2^(exp - B - N); largest = (2^9 - 1) / 2^9 * 2^16 = 65408.
+
+References:
+  Khronos Data Format Specification 1.3.1, sections 10.3-10.5.
+  Vulkan 1.3 specification, section 49.1 "Format Definition" (packed formats bit positions).
+"""
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from bake.errors import FormatError
+
+log = logging.getLogger("bake.writers")
+
+OVERRANGE_POLICIES = ("error", "clamp")
+
+HALF_MAX = 65504.0  # (2 - 2^-10) * 2^15
+UF11_MAX = 65024.0  # (1 + 63/64) * 2^15
+UF10_MAX = 64512.0  # (1 + 31/32) * 2^15
+RGB9E5_MAX = 65408.0  # 511/512 * 2^16
+FLOAT_MAX = float(np.finfo(np.float32).max)
+
+_EXP_BIAS = 15  # all the 5-bit-exponent formats here
+_EXP_MIN = 1 - _EXP_BIAS  # exponent of the smallest normal number, -14
+_RGB9E5_N = 9
+
+
+@dataclass(frozen=True)
+class TexelFormat:
+    """What a texel format holds. `lo`/`hi` are the representable range per channel (R, G, B, A)."""
+
+    name: str
+    channels: int  # channels stored
+    texel_bytes: int
+    lo: tuple
+    hi: tuple
+    description: str
+
+
+FORMATS = {
+    "rgba16f": TexelFormat("rgba16f", 4, 8, (-HALF_MAX,) * 4, (HALF_MAX,) * 4, "RGBA binary16"),
+    "rgba32f": TexelFormat("rgba32f", 4, 16, (-FLOAT_MAX,) * 4, (FLOAT_MAX,) * 4, "RGBA binary32"),
+    "b10g11r11": TexelFormat("b10g11r11", 3, 4, (0.0,) * 3, (UF11_MAX, UF11_MAX, UF10_MAX),
+                             "packed unsigned 11/11/10-bit floats"),
+    "e5b9g9r9": TexelFormat("e5b9g9r9", 3, 4, (0.0,) * 3, (RGB9E5_MAX,) * 3,
+                            "packed 9-bit mantissas with a shared 5-bit exponent"),
+    "rg16f": TexelFormat("rg16f", 2, 4, (-HALF_MAX,) * 2, (HALF_MAX,) * 2, "RG binary16"),
+    "rg32f": TexelFormat("rg32f", 2, 8, (-FLOAT_MAX,) * 2, (FLOAT_MAX,) * 2, "RG binary32"),
+}
+
+
+def get_format(name, where="format"):
+    if name not in FORMATS:
+        raise FormatError(where, f"unknown texel format {name!r} (expected one of {', '.join(FORMATS)})")
+    return FORMATS[name]
+
+
+# ------------------------------------------------------------------------------ range policy
+
+def apply_range_policy(x, fmt, *, overrange="error", where=None):
+    """Return `x` (..., fmt.channels) as float64 inside the format's range, or raise.
+
+    NaN always raises. Out-of-range values (incl. +-inf, and negatives for unsigned formats)
+    raise under "error" and are clamped, with a logged count, under "clamp".
+    """
+    if overrange not in OVERRANGE_POLICIES:
+        raise FormatError(where, f"unknown overrange policy {overrange!r} (expected one of {', '.join(OVERRANGE_POLICIES)})")
+    x = np.asarray(x, dtype=np.float64)
+    nan = np.isnan(x)
+    if nan.any():
+        raise FormatError(where, f"{int(nan.sum())} NaN values cannot be stored in {fmt.name} "
+                                 f"(expected finite input; use the ingest non-finite policy to repair them)")
+    lo = np.asarray(fmt.lo[: x.shape[-1]])
+    hi = np.asarray(fmt.hi[: x.shape[-1]])
+    n_hi = int((x > hi).sum())
+    n_lo = int((x < lo).sum())
+    if n_hi == 0 and n_lo == 0:
+        return x
+    parts = []
+    if n_hi:
+        parts.append(f"{n_hi} values above the maximum {fmt.hi[0]:g}" if len(set(fmt.hi)) == 1 else
+                     f"{n_hi} values above the maximum {'/'.join(f'{h:g}' for h in fmt.hi)} (R/G/B)")
+    if n_lo:
+        parts.append(f"{n_lo} values below {'0 (unsigned format)' if fmt.lo[0] == 0 else f'the minimum {fmt.lo[0]:g}'}")
+    what = " and ".join(parts)
+    if overrange == "error":
+        raise FormatError(where, f"{what} in {fmt.name} (expected values in range; pass overrange='clamp' "
+                                 f"(--overrange clamp) to clamp them, or choose rgba32f)")
+    log.warning("%s: clamped %s to fit %s", where or fmt.name, what, fmt.name)
+    return np.clip(x, lo, hi)
+
+
+# ------------------------------------------------------------------------------ scalar codecs
+
+def _round_half_even(x):
+    return np.rint(x)  # numpy rounds half to even
+
+
+def float_to_small_float_bits(x, mbits):
+    """Non-negative finite float64 values (already inside the range) -> unsigned 5-bit-exponent
+    floats with `mbits` mantissa bits (6: 11-bit float, 5: 10-bit float), round to nearest even.
+
+    The exponent E = floor(log2 x) comes from frexp, exactly; below the smallest normal the
+    quantum stays 2^(-14 - mbits) (denormals). Scaling by a power of two is exact, so the one
+    rounding step is the only one.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    _, e2 = np.frexp(x)  # x = f * 2^e2, f in [0.5, 1)
+    e = np.maximum(e2.astype(np.int64) - 1, _EXP_MIN)
+    n = _round_half_even(np.ldexp(x, (mbits - e).astype(np.int32))).astype(np.int64)
+    carry = n >= (1 << (mbits + 1))  # rounding overflowed into the next binade
+    e = np.where(carry, e + 1, e)
+    n = np.where(carry, n >> 1, n)
+    normal = n >= (1 << mbits)
+    exp_field = np.where(normal, e + _EXP_BIAS, 0)
+    mant = np.where(normal, n - (1 << mbits), n)
+    return ((exp_field << mbits) | mant).astype(np.uint32)
+
+
+def float_to_half_bits(x):
+    """float64/float32 -> IEEE binary16 bit patterns, round to nearest even (numpy's conversion
+    is correctly rounded; the caller has already applied the range policy)."""
+    return np.asarray(x).astype(np.float16).view(np.uint16)
+
+
+def pack_b10g11r11(rgb):
+    """(..., 3) non-negative values in range -> uint32 B10G11R11_UFLOAT_PACK32."""
+    rgb = np.asarray(rgb, dtype=np.float64)
+    r = float_to_small_float_bits(rgb[..., 0], 6)
+    g = float_to_small_float_bits(rgb[..., 1], 6)
+    b = float_to_small_float_bits(rgb[..., 2], 5)
+    return (r | (g << np.uint32(11)) | (b << np.uint32(22))).astype(np.uint32)
+
+
+def pack_e5b9g9r9(rgb):
+    """(..., 3) values -> uint32 E5B9G9R9_UFLOAT_PACK32, the KDF 1.3 section 10.5 encoder:
+
+        c'      = clamp(c, 0, sharedexp_max)
+        exp'    = max(-B - 1, floor(log2(max c'))) + 1 + B
+        max_s   = floor(max c' / 2^(exp' - B - N) + 0.5);  exp = exp' + (max_s == 2^N)
+        c_s     = floor(c' / 2^(exp - B - N) + 0.5)
+
+    floor(log2) is taken from frexp (exact), not from a floating-point log.
+    """
+    N, B = _RGB9E5_N, _EXP_BIAS
+    c = np.clip(np.asarray(rgb, dtype=np.float64), 0.0, RGB9E5_MAX)
+    cmax = c.max(axis=-1)
+    _, e2 = np.frexp(cmax)
+    floor_log2 = np.where(cmax > 0, e2.astype(np.int64) - 1, -B - 1)
+    exp_p = np.maximum(-B - 1, floor_log2) + 1 + B
+    max_s = np.floor(np.ldexp(cmax, (B + N - exp_p).astype(np.int32)) + 0.5)
+    exp = np.where(max_s >= (1 << N), exp_p + 1, exp_p)
+    scale = (B + N - exp).astype(np.int32)[..., None]
+    m = np.floor(np.ldexp(c, scale) + 0.5).astype(np.uint32)
+    m = np.minimum(m, (1 << N) - 1)  # only reachable if exp was already 31 (c' <= max keeps it)
+    return (m[..., 0] | (m[..., 1] << np.uint32(9)) | (m[..., 2] << np.uint32(18))
+            | (exp.astype(np.uint32) << np.uint32(27))).astype(np.uint32)
+
+
+# ------------------------------------------------------------------------------ arrays -> bytes
+
+def fit_channels(x, fmt, where=None):
+    """(..., C) -> (..., fmt.channels): RGBA formats take 3 or 4 channels (alpha 1 is added);
+    RGB formats take 3, or 4 when alpha is 1 everywhere (they cannot store it); RG takes 2."""
+    c = x.shape[-1]
+    n = fmt.channels
+    if c == n:
+        return x
+    if n == 4 and c == 3:
+        return np.concatenate([x, np.ones(x.shape[:-1] + (1,), x.dtype)], axis=-1)
+    if n == 3 and c == 4:
+        alpha = x[..., 3]
+        if np.all(alpha == 1.0):
+            return x[..., :3]
+        raise FormatError(where, f"{fmt.name} has no alpha channel but alpha is not 1 in "
+                                 f"{int((alpha != 1.0).sum())} texels (expected RGB data or alpha 1)")
+    raise FormatError(where, f"{fmt.name} stores {n} channels, got {c} (expected {'3 or 4' if n >= 3 else n})")
+
+
+def pack_texels(x, fmt, *, overrange="error", where=None):
+    """(..., C) float array -> little-endian bytes in `fmt` (a name or TexelFormat), row-major."""
+    fmt = get_format(fmt, where) if isinstance(fmt, str) else fmt
+    x = fit_channels(np.asarray(x), fmt, where)
+    x = apply_range_policy(x, fmt, overrange=overrange, where=where)
+    if fmt.name in ("rgba16f", "rg16f"):
+        out = float_to_half_bits(x).astype("<u2")
+    elif fmt.name in ("rgba32f", "rg32f"):
+        out = x.astype("<f4")
+    elif fmt.name == "b10g11r11":
+        out = pack_b10g11r11(x).astype("<u4")
+    elif fmt.name == "e5b9g9r9":
+        out = pack_e5b9g9r9(x).astype("<u4")
+    else:  # pragma: no cover - FORMATS and this switch are kept together
+        raise FormatError(where, f"no packer for {fmt.name}")
+    return np.ascontiguousarray(out).tobytes()
+
+
+# ------------------------------------------------------------------------------ level checks
+
+def check_levels(levels, kind, where=None):
+    """Validate a mip chain: a non-empty list (largest first) of float arrays, cube (6, N, N, C)
+    or 2d (H, W, C), each level max(1, size >> i). Returns the list as float32 arrays."""
+    if kind not in ("cube", "2d"):
+        raise FormatError(where, f"unknown texture kind {kind!r} (expected 'cube' or '2d')")
+    if not levels:
+        raise FormatError(where, "no mip levels given (expected a list, largest first)")
+    out = []
+    for i, lv in enumerate(levels):
+        a = np.asarray(lv, dtype=np.float32)
+        if a.ndim == 2 and kind == "2d":
+            a = a[:, :, None]
+        if kind == "cube" and (a.ndim != 4 or a.shape[0] != 6 or a.shape[1] != a.shape[2]):
+            raise FormatError(where, f"cube level {i} has shape {a.shape} (expected (6, N, N, C), faces +X,-X,+Y,-Y,+Z,-Z)")
+        if kind == "2d" and a.ndim != 3:
+            raise FormatError(where, f"2d level {i} has shape {a.shape} (expected (H, W, C))")
+        out.append(a)
+    h0, w0 = out[0].shape[-3], out[0].shape[-2]
+    if h0 < 1 or w0 < 1:
+        raise FormatError(where, f"level 0 is empty ({w0}x{h0})")
+    full = int(np.floor(np.log2(max(h0, w0)))) + 1
+    if len(out) > full:
+        raise FormatError(where, f"{len(out)} mip levels for {w0}x{h0} (expected at most {full})")
+    for i, a in enumerate(out):
+        want = (max(1, h0 >> i), max(1, w0 >> i))
+        if a.shape[-3:-1] != want:
+            raise FormatError(where, f"level {i} is {a.shape[-2]}x{a.shape[-3]} (expected {want[1]}x{want[0]}: each level halves, rounding down)")
+        if a.shape[-1] != out[0].shape[-1]:
+            raise FormatError(where, f"level {i} has {a.shape[-1]} channels, level 0 has {out[0].shape[-1]}")
+    return out
+
+
+def pack_levels(levels, fmt, *, overrange="error", where=None):
+    """Pack every level; the range policy counts over the whole chain (one error, one log line)."""
+    fmt = get_format(fmt, where) if isinstance(fmt, str) else fmt
+    fitted = [fit_channels(lv, fmt, where) for lv in levels]
+    flat = np.concatenate([f.reshape(-1, fmt.channels) for f in fitted])
+    apply_range_policy(flat, fmt, overrange=overrange, where=where)  # raises or logs once
+    quiet = "clamp"  # already reported above; clamp again per level without a second log line
+    out = []
+    for f in fitted:
+        out.append(pack_texels(np.clip(f, fmt.lo[: fmt.channels], fmt.hi[: fmt.channels]) if overrange == quiet else f,
+                               fmt, overrange="error", where=where))
+    return out

@@ -1,0 +1,189 @@
+"""KTX 2.0 writer (2D textures and cube maps with mip chains), written by hand from the Khronos
+KTX 2.0 specification: no pip-installable library writes KTX2 (pyktx needs a prebuilt libktx).
+
+File layout (KTX 2.0 spec, section 3 "File Structure"):
+
+    identifier (12)  header (36)  index (32)  level index (24 per level, level 0 = largest)
+    DFD (dfdTotalSize + basic block)  KVD (sorted, each entry padded to 4)
+    [SGD: none of the schemes used here has global data]
+    mip data, smallest level first; each level starts at a multiple of lcm(texel bytes, 4)
+    (no supercompression) or 1 (zstd), with zero padding only.
+
+Inside a level: face (+X,-X,+Y,-Y,+Z,-Z) -> rows top first -> texels left to right, which is
+what `KTXorientation = "rd"` (right, down) states. A cube has faceCount 6, pixelDepth 0 and
+layerCount 0 (not an array).
+
+The data format descriptor is the Khronos Data Format Specification 1.3 basic block
+(versionNumber 2): colour model RGBSDA, primaries BT.709, linear transfer, one sample per channel
+(E5B9G9R9: a mantissa and an exponent sample per channel, KDF 1.3 section 5.6 / the Vulkan
+appendix), each with bitLength - 1, float/signed/exponent qualifiers and sampleLower/Upper.
+
+References:
+  Khronos, "KTX File Format Specification", version 2.0 (2020-2024), sections 3.1-3.12, 4.
+  Khronos Data Format Specification 1.3.1, sections 5 (basic descriptor block) and 15 (Vulkan).
+"""
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from bake import __version__
+from bake.errors import FormatError
+from bake.writers.packing import check_levels, get_format, pack_levels
+
+IDENTIFIER = bytes([0xAB, 0x4B, 0x54, 0x58, 0x20, 0x32, 0x30, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A])
+SUPERCOMPRESSION = {None: 0, "zstd": 2}
+ZSTD_LEVEL = 19  # high ratio; the level data is small compared with the bake itself
+
+# KDF 1.3 enums
+_MODEL_RGBSDA = 1
+_PRIMARIES_BT709 = 1
+_TRANSFER_LINEAR = 1
+_Q_FLOAT, _Q_SIGNED, _Q_EXPONENT = 0x80, 0x40, 0x20
+_CH_R, _CH_G, _CH_B, _CH_A = 0, 1, 2, 15
+_ONE_F, _MINUS_ONE_F = 0x3F800000, 0xBF800000  # 1.0f and -1.0f as bits
+
+
+@dataclass(frozen=True)
+class VkFormat:
+    vk: int
+    name: str
+    type_size: int  # component size; the pack size for _PACKnn formats
+    samples: tuple  # (bitOffset, bitLength, channel | qualifiers, lower, upper)
+
+
+def _sfloat(bits, channels):
+    return tuple((i * bits, bits, ch | _Q_FLOAT | _Q_SIGNED, _MINUS_ONE_F, _ONE_F) for i, ch in enumerate(channels))
+
+
+# Vulkan formats (Vulkan 1.3, section 49) and their KDF 1.3 section 15 descriptors.
+VK_FORMATS = {
+    "rgba16f": VkFormat(97, "VK_FORMAT_R16G16B16A16_SFLOAT", 2, _sfloat(16, (_CH_R, _CH_G, _CH_B, _CH_A))),
+    "rgba32f": VkFormat(109, "VK_FORMAT_R32G32B32A32_SFLOAT", 4, _sfloat(32, (_CH_R, _CH_G, _CH_B, _CH_A))),
+    "rg16f": VkFormat(83, "VK_FORMAT_R16G16_SFLOAT", 2, _sfloat(16, (_CH_R, _CH_G))),
+    "rg32f": VkFormat(103, "VK_FORMAT_R32G32_SFLOAT", 4, _sfloat(32, (_CH_R, _CH_G))),
+    "b10g11r11": VkFormat(122, "VK_FORMAT_B10G11R11_UFLOAT_PACK32", 4, (
+        (0, 11, _CH_R | _Q_FLOAT, 0, _ONE_F),
+        (11, 11, _CH_G | _Q_FLOAT, 0, _ONE_F),
+        (22, 10, _CH_B | _Q_FLOAT, 0, _ONE_F),
+    )),
+    # each channel: its 9-bit mantissa, then the shared exponent (values as in the KDF 1.3 Vulkan table)
+    "e5b9g9r9": VkFormat(123, "VK_FORMAT_E5B9G9R9_UFLOAT_PACK32", 4, tuple(
+        s for i, ch in enumerate((_CH_R, _CH_G, _CH_B)) for s in (
+            (9 * i, 9, ch, 0, 8448),
+            (27, 5, ch | _Q_EXPONENT, 15, 31),
+        ))),
+}
+
+
+def data_format_descriptor(fmt):
+    """The DFD bytes (dfdTotalSize + one basic descriptor block) for a format name."""
+    vf = VK_FORMATS[fmt]
+    texel_bytes = get_format(fmt).texel_bytes
+    block_size = 24 + 16 * len(vf.samples)
+    words = struct.pack(
+        "<IIBBBBBBBBBBBBBBBB",
+        0,  # vendorId 0 (Khronos) | descriptorType 0 (basic) << 17
+        2 | (block_size << 16),  # versionNumber 2 (KDF 1.3), descriptorBlockSize
+        _MODEL_RGBSDA, _PRIMARIES_BT709, _TRANSFER_LINEAR, 0,  # flags: alpha straight
+        0, 0, 0, 0,  # texelBlockDimension0..3, each stored minus 1 (1x1x1x1)
+        texel_bytes, 0, 0, 0, 0, 0, 0, 0,  # bytesPlane0..7 (kept for zstd too: KhronosGroup/DataFormat#27)
+    )
+    for off, length, ctype, lower, upper in vf.samples:
+        words += struct.pack("<HBBBBBBII", off, length - 1, ctype, 0, 0, 0, 0, lower, upper)
+    assert len(words) == block_size
+    return struct.pack("<I", 4 + block_size) + words
+
+
+def key_value_data(metadata):
+    """KVD bytes: entries sorted by key bytes, each `length | key NUL value` padded to 4.
+
+    `metadata` maps str keys to str (stored NUL-terminated, as the spec requires for KTX* keys)
+    or bytes (stored as given). KTXwriter is always written; KTXorientation defaults to "rd".
+    """
+    items = {}
+    for key, value in metadata.items():
+        kb = key.encode("utf-8")
+        if not kb or b"\0" in kb:
+            raise FormatError("metadata", f"key {key!r} is empty or contains NUL (expected a non-empty string)")
+        if isinstance(value, str):
+            vb = value.encode("utf-8") + b"\0"
+        elif isinstance(value, (bytes, bytearray)):
+            vb = bytes(value)
+        else:
+            raise FormatError("metadata", f"value of {key!r} is {type(value).__name__} (expected str or bytes; "
+                                          f"encode structured data as JSON)")
+        items[kb] = vb
+    out = b""
+    for kb in sorted(items):
+        entry = kb + b"\0" + items[kb]
+        out += struct.pack("<I", len(entry)) + entry
+        out += b"\0" * (-len(out) % 4)
+    return out
+
+
+def _align(n, a):
+    return -(-n // a) * a
+
+
+def ktx2_bytes(levels, *, kind="cube", fmt="rgba16f", metadata=None, supercompress=None,
+               overrange="error", where=None):
+    """Build a KTX2 file in memory. `levels`: largest first; cube (6, N, N, C), 2d (H, W, C)."""
+    if fmt not in VK_FORMATS:
+        raise FormatError(where, f"KTX2 writer has no vkFormat for {fmt!r} (expected one of {', '.join(VK_FORMATS)})")
+    if supercompress not in SUPERCOMPRESSION:
+        raise FormatError(where, f"unknown supercompression {supercompress!r} (expected None or 'zstd')")
+    levels = check_levels(levels, kind, where)
+    vf = VK_FORMATS[fmt]
+    texel_bytes = get_format(fmt).texel_bytes
+    raw = pack_levels(levels, fmt, overrange=overrange, where=where)
+
+    if supercompress == "zstd":
+        import zstandard
+
+        cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        stored = [cctx.compress(r) for r in raw]
+        align = 1
+    else:
+        stored = raw
+        align = np.lcm(texel_bytes, 4)
+
+    md = {"KTXorientation": "rd", **(metadata or {}), "KTXwriter": f"bake {__version__}"}
+    dfd = data_format_descriptor(fmt)
+    kvd = key_value_data(md)
+    n = len(levels)
+    h0, w0 = levels[0].shape[-3], levels[0].shape[-2]
+
+    dfd_off = 80 + 24 * n
+    kvd_off = dfd_off + len(dfd)
+    pos = kvd_off + len(kvd)
+    offsets = [0] * n
+    body = bytearray()
+    for i in reversed(range(n)):  # smallest level first in the file
+        start = _align(pos, align)
+        body += b"\0" * (start - pos)
+        offsets[i] = start
+        body += stored[i]
+        pos = start + len(stored[i])
+
+    header = IDENTIFIER + struct.pack(
+        "<9I", vf.vk, vf.type_size, w0, h0, 0,  # pixelDepth 0: not 3D
+        0,  # layerCount 0: not an array
+        6 if kind == "cube" else 1, n, SUPERCOMPRESSION[supercompress])
+    index = struct.pack("<IIIIQQ", dfd_off, len(dfd), kvd_off, len(kvd), 0, 0)
+    level_index = b"".join(struct.pack("<QQQ", offsets[i], len(stored[i]), len(raw[i])) for i in range(n))
+    out = header + index + level_index + dfd + kvd + bytes(body)
+    assert len(header) + len(index) == 80 and len(out) == pos
+    return out
+
+
+def write_ktx2(path, levels, *, kind="cube", fmt="rgba16f", metadata=None, supercompress=None,
+               overrange="error"):
+    """Write a KTX2 file atomically; returns the list of paths written."""
+    data = ktx2_bytes(levels, kind=kind, fmt=fmt, metadata=metadata, supercompress=supercompress,
+                      overrange=overrange, where=path)
+    from bake.writers.texture import write_output
+
+    write_output(path, data)
+    return [path]

@@ -1,0 +1,127 @@
+"""OpenEXR writer: round trips through the OpenEXR reference bindings and OpenImageIO, and the
+cube-face orientation checked against OpenEXR's own CubeMap::direction (ImfEnvmap.cpp),
+re-implemented here."""
+
+import numpy as np
+import pytest
+
+from bake.commands.pattern import pattern_levels
+from bake.errors import FormatError
+from bake.writers.exr import exr_strip_to_cube, write_exr
+from bake.writers.texture import write_texture
+
+
+def gl_cube_dir(face, u, v):
+    """OpenGL 4.6 table 8.19 inverted: face, s = u, t = v (rows top first) -> direction."""
+    sc, tc = 2 * u - 1, 2 * v - 1
+    one = np.ones_like(sc)
+    return [np.stack(d, -1) for d in (
+        (one, -tc, -sc), (-one, -tc, sc), (sc, one, tc), (sc, -one, -tc), (sc, -tc, one), (-sc, -tc, -one))][face]
+
+
+def exr_cube_dir(face, x, y, sof):
+    """ImfEnvmap.cpp: pixel (x, y) inside the face's data window -> direction, via the inverse of
+    CubeMap::pixelPosition and CubeMap::direction."""
+    m = sof - 1
+    # pixelPosition: (pif.x, pif.y) -> pixel; inverted per face
+    pif = {0: (m - y, x), 1: (m - y, m - x), 2: (x, m - y), 3: (x, y), 4: (m - x, m - y), 5: (x, m - y)}[face]
+    px, py = pif[0] / m * 2 - 1, pif[1] / m * 2 - 1
+    one = np.ones_like(px)
+    return [np.stack(d, -1) for d in (
+        (one, px, py), (-one, px, py), (px, one, py), (px, -one, py), (px, py, one), (px, py, -one))][face]
+
+
+def read_oiio_levels(path):
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    assert inp, oiio.geterror()
+    out = []
+    m = 0
+    while inp.seek_subimage(0, m):
+        out.append(np.asarray(inp.read_image(0, m, 0, inp.spec().nchannels, "float")))
+        m += 1
+    attrs = {a.name: a.value for a in inp.spec().extra_attribs}
+    inp.close()
+    return out, attrs
+
+
+def test_cube_face_orientation_matches_openexr_envmap(tmp_path):
+    n = 32
+    u = (np.arange(n) + 0.5) / n
+    uu, vv = np.meshgrid(u, u)  # uu: column, vv: row
+    faces = np.stack([gl_cube_dir(f, uu, vv) for f in range(6)])
+    faces /= np.linalg.norm(faces, axis=-1, keepdims=True)
+    rgba = np.concatenate([faces, np.ones(faces.shape[:-1] + (1,))], -1).astype(np.float32)
+    out = tmp_path / "dirs.exr"
+    write_exr(out, [rgba], fmt="rgba32f")
+    import OpenEXR
+
+    f = OpenEXR.File(str(out))
+    assert f.header()["envmap"] == OpenEXR.ENVMAP_CUBE
+    strip = np.asarray(f.channels()["RGBA"].pixels)
+    assert strip.shape == (6 * n, n, 4)
+    x, y = np.meshgrid(np.arange(n, dtype=np.float64), np.arange(n, dtype=np.float64))
+    for face in range(6):
+        want = exr_cube_dir(face, x, y, n)
+        want /= np.linalg.norm(want, axis=-1, keepdims=True)
+        got = strip[face * n:(face + 1) * n, :, :3]
+        cos = np.sum(want * got, -1)
+        assert cos.min() > 0.99, f"face {face}: min cos {cos.min():.3f}"
+    assert np.array_equal(exr_strip_to_cube(strip), rgba)
+
+
+def test_tiled_mip_chain_round_trip_and_tail_levels(tmp_path):
+    out = tmp_path / "p.exr"
+    write_exr(out, pattern_levels(8), fmt="rgba16f", metadata={"bake.sh": "[1]"})
+    levels, attrs = read_oiio_levels(out)
+    assert attrs["textureformat"] == "CubeFace Environment" and attrs["bake:sh"] == "[1]"
+    assert [lv.shape[:2] for lv in levels] == [(48, 8), (24, 4), (12, 2), (6, 1), (3, 1), (1, 1)]
+    assert attrs["bake:tail_levels"] == 2
+    for m in range(4):
+        cube = exr_strip_to_cube(levels[m])
+        assert np.all(cube[..., 1] == m + 0.5)
+        assert [cube[f, 0, 0, 0] for f in range(6)] == [1, 2, 3, 4, 5, 6]
+
+
+def test_one_file_per_level(tmp_path):
+    out = tmp_path / "p.exr"
+    paths = write_texture(out, pattern_levels(4), fmt="rgba32f", exr_mips="files")
+    assert [p.name for p in paths] == ["p.mip0.exr", "p.mip1.exr", "p.mip2.exr"]
+    assert not out.exists()
+    for m, p in enumerate(paths):
+        (lv,), _ = read_oiio_levels(p)
+        assert lv.shape == (6 * (4 >> m), 4 >> m, 4) and np.all(lv[..., 1] == m + 0.5)
+
+
+def test_latlong_2d_rg_lut_and_half_rounding(tmp_path):
+    rng = np.random.default_rng(6)
+    env = rng.uniform(0, 100, (16, 32, 3)).astype(np.float32)
+    chain = [env]
+    while chain[-1].shape[1] > 1:
+        a = chain[-1]
+        chain.append(a[:: 2 if a.shape[0] > 1 else 1, ::2])
+    out = tmp_path / "ll.exr"
+    write_exr(out, chain, kind="2d", envmap="latlong")
+    import OpenEXR
+
+    assert OpenEXR.File(str(out)).header()["envmap"] == OpenEXR.ENVMAP_LATLONG
+    levels, _ = read_oiio_levels(out)
+    assert len(levels) == len(chain) == 6
+    assert np.array_equal(levels[0][..., :3], env.astype(np.float16).astype(np.float32))
+    lut = rng.uniform(0, 1, (8, 8, 2)).astype(np.float32)
+    write_exr(tmp_path / "lut.exr", [lut], kind="2d", fmt="rg32f")
+    (got,), _ = read_oiio_levels(tmp_path / "lut.exr")
+    assert np.array_equal(got, lut)
+
+
+def test_exr_rejects_packed_formats_and_overrange(tmp_path):
+    with pytest.raises(FormatError, match="half or float"):
+        write_exr(tmp_path / "x.exr", pattern_levels(4, 3), fmt="b10g11r11")
+    src = pattern_levels(4)
+    src[0][0, 0, 0, 0] = 1e5
+    with pytest.raises(FormatError, match="1 values above the maximum 65504"):
+        write_exr(tmp_path / "x.exr", src)
+    with pytest.raises(FormatError, match="2:1"):
+        write_exr(tmp_path / "x.exr", [np.zeros((8, 8, 3))], kind="2d", envmap="latlong")
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,146 @@
+"""glTF EXT_lights_image_based writer: structure, RGBD round trip through an independent PNG
+decoder (OpenImageIO), the left-right face flip, GLB chunk layout, SH conversion."""
+
+import json
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from bake.commands.pattern import pattern_levels
+from bake.errors import FormatError
+from bake.writers.gltf import (EXTENSION, RGBD_MAX, radiance_sh_to_irradiance, rgbd_decode, rgbd_encode,
+                               write_gltf_ibl)
+
+
+def oiio_png(data_or_path, tmp_path=None):
+    import OpenImageIO as oiio
+
+    if isinstance(data_or_path, bytes):
+        p = tmp_path / "x.png"
+        p.write_bytes(data_or_path)
+        data_or_path = p
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)  # RGBD alpha is data: no premultiplication on read
+    inp = oiio.ImageInput.open(str(data_or_path), config)
+    assert inp, oiio.geterror()
+    px = np.asarray(inp.read_image(0, 0, 0, 4, "uint8"))
+    inp.close()
+    return px
+
+
+def fromrgbd_babylon(rgba8):
+    """Babylon.js fromRGBD: toLinearSpace(rgb) / a, with toLinearSpace = pow(x, 2.2)."""
+    x = rgba8.astype(np.float64) / 255.0
+    return x[..., :3] ** 2.2 / x[..., 3:4]
+
+
+def chain(n0=32, n_min=8, seed=7):
+    rng = np.random.default_rng(seed)
+    out, n = [], n0
+    while n >= n_min:
+        out.append(rng.uniform(0, 200, (6, n, n, 3)).astype(np.float32) * rng.uniform(0, 1, (6, n, n, 1)).astype(np.float32))
+        n //= 2
+    return out
+
+
+def test_gltf_structure_and_rgbd_round_trip(tmp_path):
+    levels = chain()
+    sh = np.arange(27, dtype=np.float64).reshape(9, 3) / 10
+    paths = write_gltf_ibl(tmp_path / "ibl.gltf", levels, sh, intensity=2.0)
+    assert paths[-1].name == "ibl.gltf" and len(paths) == 1 + 6 * len(levels)
+    doc = json.loads((tmp_path / "ibl.gltf").read_text())
+    assert doc["asset"]["version"] == "2.0" and EXTENSION in doc["extensionsUsed"]
+    light = doc["extensions"][EXTENSION]["lights"][0]
+    assert light["specularImageSize"] == 32 and light["intensity"] == 2.0
+    assert np.allclose(light["irradianceCoefficients"], sh)
+    assert doc["scenes"][0]["extensions"][EXTENSION]["light"] == 0
+    assert len(light["specularImages"]) == 3 and all(len(r) == 6 for r in light["specularImages"])
+    for m, faces in enumerate(light["specularImages"]):
+        for f, idx in enumerate(faces):
+            px = oiio_png(tmp_path / doc["images"][idx]["uri"])
+            n = 32 >> m
+            assert px.shape == (n, n, 4)
+            got = fromrgbd_babylon(px)
+            want = levels[m][f][:, ::-1].astype(np.float64)  # flipped about the vertical axis
+            # 8-bit gamma-2.2 quantisation: relative step 2.2/255 at the top of the range, plus the
+            # absolute floor of the darkest codes
+            err = np.abs(got - want) / (want.max(-1, keepdims=True) + 1e-3)
+            assert err.max() < 0.02, (m, f, err.max())
+
+
+def test_glb_chunks_and_embedded_images(tmp_path):
+    levels = chain(16, 4)
+    out = tmp_path / "ibl.glb"
+    assert write_gltf_ibl(out, levels, np.zeros((9, 3))) == [out]
+    data = out.read_bytes()
+    magic, version, total = struct.unpack_from("<4sII", data, 0)
+    assert (magic, version, total) == (b"glTF", 2, len(data))
+    jlen, jtype = struct.unpack_from("<I4s", data, 12)
+    assert jtype == b"JSON" and jlen % 4 == 0
+    doc = json.loads(data[20:20 + jlen])
+    blen, btype = struct.unpack_from("<I4s", data, 20 + jlen)
+    assert btype == b"BIN\0" and blen == doc["buffers"][0]["byteLength"] and 28 + jlen + blen == len(data)
+    blob = data[28 + jlen:]
+    view = doc["bufferViews"][doc["images"][6 * 1 + 2]["bufferView"]]  # mip 1, face +Y
+    png = blob[view["byteOffset"]:view["byteOffset"] + view["byteLength"]]
+    px = oiio_png(png, tmp_path)
+    assert px.shape == (8, 8, 4)
+    want = levels[1][2][:, ::-1]
+    assert (np.abs(fromrgbd_babylon(px) - want) / (want.max(-1, keepdims=True) + 1e-3)).max() < 0.02
+
+
+def test_rgbd_encode_matches_babylon_formula_and_limits():
+    rgb = np.array([[0.0, 0.0, 0.0], [0.5, 0.25, 1.0], [2.0, 1.0, 0.0], [255.0, 1.0, 0.0], [100.0, 50.0, 3.0]])
+    enc = rgbd_encode(rgb)
+    # D = floor(max(255 / maxRGB, 1)) / 255, saturated
+    assert list(enc[:, 3]) == [255, 255, 127, 1, 2]
+    # RGBD shares one scale per texel: the error is relative to the texel's largest channel
+    err = np.abs(rgbd_decode(enc) - rgb) / np.maximum(rgb.max(-1, keepdims=True), 1e-3)
+    assert err.max() < 0.01
+    assert rgbd_decode(enc)[3, 0] == RGBD_MAX
+
+
+def test_overrange_and_negative_policy():
+    levels = chain(8, 8)
+    levels[0][0, 0, 0, 0] = 300.0
+    with pytest.raises(FormatError, match="1 values above the maximum 255"):
+        write_gltf_ibl("/tmp/never.glb", levels, np.zeros((9, 3)))
+    levels[0][0, 0, 0, 0] = -1.0
+    with pytest.raises(FormatError, match="below 0"):
+        write_gltf_ibl("/tmp/never.glb", levels, np.zeros((9, 3)))
+
+
+def test_bad_inputs(tmp_path):
+    good = chain(8, 8)
+    with pytest.raises(FormatError, match="9 x 3"):
+        write_gltf_ibl(tmp_path / "a.glb", good, np.zeros((4, 3)))
+    with pytest.raises(FormatError, match="unit quaternion"):
+        write_gltf_ibl(tmp_path / "a.glb", good, np.zeros((9, 3)), rotation=(0, 0, 0, 2))
+    with pytest.raises(FormatError, match="power of two"):
+        write_gltf_ibl(tmp_path / "a.glb", [np.zeros((6, 12, 12, 3))], np.zeros((9, 3)))
+    with pytest.raises(FormatError, match=".gltf or .glb"):
+        write_gltf_ibl(tmp_path / "a.json", good, np.zeros((9, 3)))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_radiance_sh_to_irradiance_constant_environment():
+    # constant radiance L: L00 = L * sqrt(4 pi); irradiance E = pi L everywhere -> E00 = pi L sqrt(4 pi)
+    L = np.zeros((9, 3))
+    L[0] = 2.0 * math.sqrt(4 * math.pi)
+    E = radiance_sh_to_irradiance(L)
+    assert np.allclose(E[0] * 0.5 / math.sqrt(math.pi), math.pi * 2.0)
+    L1 = np.zeros((9, 3))
+    L1[1] = 1.0
+    assert radiance_sh_to_irradiance(L1, condon_shortley=False)[1, 0] == pytest.approx(-2 * math.pi / 3)
+
+
+def test_pattern_gltf_order(tmp_path):
+    levels = [lv[..., :3] for lv in pattern_levels(16)]
+    write_gltf_ibl(tmp_path / "p.gltf", levels, np.zeros((9, 3)))
+    doc = json.loads((tmp_path / "p.gltf").read_text())
+    for m, faces in enumerate(doc["extensions"][EXTENSION]["lights"][0]["specularImages"]):
+        for f, idx in enumerate(faces):
+            rgb = fromrgbd_babylon(oiio_png(tmp_path / doc["images"][idx]["uri"]))[0, 0]
+            assert abs(rgb[0] - (f + 1)) < 0.06 and abs(rgb[1] - (m + 0.5)) < 0.06

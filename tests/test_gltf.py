@@ -144,3 +144,41 @@ def test_pattern_gltf_order(tmp_path):
         for f, idx in enumerate(faces):
             rgb = fromrgbd_babylon(oiio_png(tmp_path / doc["images"][idx]["uri"]))[0, 0]
             assert abs(rgb[0] - (f + 1)) < 0.06 and abs(rgb[1] - (m + 0.5)) < 0.06
+
+
+# ----------------------------------------------------------------- targets
+
+def test_targets_table_and_chain_sizes():
+    from bake.writers.targets import TARGETS, chain_sizes, get_target, target_table_markdown
+
+    assert {"gltf", "filament", "three", "unity", "unreal", "generic-ktx2", "generic-dds"} <= set(TARGETS)
+    assert chain_sizes(256, "gltf") == [256, 128, 64, 32, 16]
+    assert chain_sizes(256, "unreal") == [256]
+    assert chain_sizes(8, "generic-ktx2") == [8, 4, 2, 1]
+    assert target_table_markdown().count("\n") == len(TARGETS) + 1
+    from bake.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="unknown target"):
+        get_target("godot")
+
+
+def test_filament_sh_constant_environment():
+    # constant radiance L -> irradiance pi L, Filament stores E / pi pre-scaled: sh[0] = L
+    from bake.writers.targets import filament_sh
+
+    L = np.zeros((9, 3))
+    L[0] = 3.0 * math.sqrt(4 * math.pi)
+    assert np.allclose(filament_sh(L)[0], 3.0, rtol=1e-5)
+
+
+def test_write_for_target_metadata(tmp_path):
+    from bake.writers.targets import write_for_target
+    from test_ktx2 import read_ktx2
+
+    out = tmp_path / "f.ktx2"
+    write_for_target(out, "generic-ktx2", pattern_levels(4), irradiance_sh=np.ones((9, 3)), roughness=[0, 0.5, 1])
+    _, kvd, _ = read_ktx2(out.read_bytes())
+    assert kvd["bake.roughness_mapping"] == b"linear\0" and kvd["bake.target"] == b"generic-ktx2\0"
+    assert json.loads(kvd["bake.sh"].rstrip(b"\0"))["convention"] == "radiance"
+    paths = write_for_target(tmp_path / "u.dds", "generic-dds", pattern_levels(4), roughness=[0, 0.5, 1])
+    assert [p.name for p in paths] == ["u.dds", "u.json"]

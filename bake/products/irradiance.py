@@ -327,13 +327,14 @@ def _blocks(env: EnvMap):
                 dirs=d.astype(np.float32), flux=fx.astype(np.float32))
 
 
-def exact_irradiance(env: EnvMap, normals):
-    """E(n) = sum_t L_t omega_t max(n . d_t, 0) for world normals (N, 3) -> (N, 3) float64."""
+def exact_irradiance(env: EnvMap, normals, blocks=None):
+    """E(n) = sum_t L_t omega_t max(n . d_t, 0) for world normals (N, 3) -> (N, 3) float64.
+    `blocks`: a previous `_blocks(env)` to reuse."""
     wp = runtime.warp()
     from bake.kernels.irradiance import convolve_exact
 
     normals = np.asarray(normals, np.float64).reshape(-1, 3)
-    bl = _blocks(env)
+    bl = _blocks(env) if blocks is None else blocks
     arr = lambda a, t: wp.array(np.ascontiguousarray(a), dtype=t, device="cpu")  # noqa: E731
     out = wp.zeros(len(normals), dtype=wp.vec3d, device="cpu")
     inputs = [arr(normals, wp.vec3d), arr(bl["axis"], wp.vec3), arr(bl["sinb"], wp.float32),
@@ -343,7 +344,7 @@ def exact_irradiance(env: EnvMap, normals):
     return out.numpy()
 
 
-def irradiance_map(env: EnvMap, layout="cube", size=32):
+def irradiance_map(env: EnvMap, layout="cube", size=32, blocks=None):
     """The exact irradiance map (cosine convolution) in `layout` at `size` (face width)."""
     from bake.resample import directions
 
@@ -352,7 +353,7 @@ def irradiance_map(env: EnvMap, layout="cube", size=32):
     lay.texel_solid_angle(h, w)  # validates the size (octahedral: even)
     d = directions(layout, h, w).reshape(-1, 3).astype(np.float64)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    E = exact_irradiance(env, d)
+    E = exact_irradiance(env, d, blocks)
     meta = dict(env.meta)
     meta.update(product="irradiance", units="irradiance E (not divided by pi)")
     return EnvMap(layout, E.reshape(lay.faces, h, w, 3).astype(np.float32), meta)
@@ -477,14 +478,26 @@ class Context:
         self._sh = {}
         self._grid = None
         self._exact = None
+        self._blocks = None
         self.exact_seconds = 0.0
+        self.sh_seconds = 0.0
+
+    def blocks(self):
+        if self._blocks is None:
+            self._blocks = _blocks(self.env)
+        return self._blocks
+
+    def exact_at(self, normals):
+        return exact_irradiance(self.env, normals, self.blocks())
 
     def sh(self, order):
         """Radiance SH in the output frame (projected once at the highest order asked for)."""
         have = [o for o in self._sh if o >= order]
         if have:
             return self._sh[have[0]][: sh_count(order)]
+        t0 = time.perf_counter()
         self._sh[order] = sh_project(self.env, order, self.M)
+        self.sh_seconds = time.perf_counter() - t0
         return self._sh[order]
 
     def grid(self):
@@ -495,7 +508,7 @@ class Context:
     def exact(self):
         if self._exact is None:
             t0 = time.perf_counter()
-            self._exact = exact_irradiance(self.env, self.grid()[0])
+            self._exact = self.exact_at(self.grid()[0])
             self.exact_seconds = time.perf_counter() - t0
         return self._exact
 
@@ -580,7 +593,7 @@ def hl2_weights(n_tangent):
 def fit_hl2(ctx: Context):
     tbn = ctx.surface()  # world rows
     m_world = HL2_DIRS @ tbn
-    Ek = exact_irradiance(ctx.env, m_world)
+    Ek = ctx.exact_at(m_world)
     data = {"basis": "hl2", "frame": ctx.s.frame, "normal": _vec(ctx.s.normal),
             "tangent_frame": _vec(tbn @ ctx.M.T), "directions_tangent": _vec(HL2_DIRS),
             "fit": "point-sampled: E_k = exact irradiance at m_k", "irradiance": _vec(Ek),
@@ -674,7 +687,7 @@ def fit_hbasis(ctx: Context, count):
 
 
 def fit_map(ctx: Context, layout):
-    env = irradiance_map(ctx.env, layout, ctx.s.size)
+    env = irradiance_map(ctx.env, layout, ctx.s.size, ctx.blocks())
     from bake.resample import lookup
 
     data = {"basis": layout, "size": ctx.s.size, "units": "irradiance E, not divided by pi",
@@ -719,11 +732,17 @@ def fit(ctx: Context, name):
     else:
         raise ConfigError("--basis", f"unknown basis {name!r}")
     r.seconds = time.perf_counter() - t0
+    if name in SH_ORDERS:
+        r.seconds += ctx.sh_seconds  # the shared projection (done once at the highest order)
     return r
 
 
-def bake(env: EnvMap, bases, settings: Settings = None):
-    """Fit every basis in `bases` -> (dict name -> Fitted, Context)."""
+GRID_BASES = ("ambient_cube", "hemisphere", "ahd", "hbasis4", "hbasis6")
+
+
+def bake(env: EnvMap, bases, settings: Settings = None, exact=False):
+    """Fit every basis in `bases` -> (dict name -> Fitted, Context). `exact`: also compute the
+    exact irradiance on the evaluation normals now (for a report)."""
     settings = settings or Settings()
     if settings.window not in WINDOWS:
         raise ConfigError("--window", f"unknown window {settings.window!r} (expected one of {', '.join(WINDOWS)})")
@@ -733,6 +752,8 @@ def bake(env: EnvMap, bases, settings: Settings = None):
     orders = [SH_ORDERS[b] for b in bases if b in SH_ORDERS] + ([1] if "ahd" in bases else [])
     if orders:
         ctx.sh(max(orders))
+    if exact or any(b in GRID_BASES for b in bases):
+        ctx.exact()  # shared by the fits (timed as the report's "exact" row, not theirs)
     return {name: fit(ctx, name) for name in bases}, ctx
 
 

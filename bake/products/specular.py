@@ -1,0 +1,496 @@
+"""Prefiltered specular chains: one mip per roughness (GGX), or the Charlie sheen / Lambert lobes.
+
+Pipeline (what `prefilter` does):
+
+  1. working source: the input in the output layout, at the output size or up to twice it when
+     the input has that much detail (a mip-0 sized copy would blur the narrow lobes of mip 1);
+  2. its padded, solid-angle-weighted, seam-continuous mip chain (bake/chain.py);
+  3. per output level l: perceptual roughness r_l from the selected mip <-> roughness mapping,
+     alpha_l = roughness_to_alpha(r_l) (bake/brdf.py, alpha = r^2), then
+       GGX mip 0        the mirror: the working source resampled to the output size;
+       other levels     filtered importance sampling with a per-roughness sample table
+                        (kernels/prefilter.py), or the exact convolution (`quality="reference"`).
+
+Mip <-> roughness mappings, t = level / (levels - 1) (docs/specular.md lists the engines):
+
+  linear    r = t                      lod = r (L - 1)             glTF Sample Viewer, glTF-IBL-Sampler
+  filament  r = 1 - sqrt(1 - t)        lod = (L - 1) r (2 - r)     Filament (perceptualRoughnessToLod)
+  unity     r = (1.7 - sqrt(2.89 - 2.8 t)) / 1.4
+                                       lod = (L - 1) r (1.7 - 0.7 r)   Unity (UNITY_SPECCUBE_LOD_STEPS = L - 1)
+
+Sample tables (built once per level, float64, then float32). With n = v = r and S samples:
+
+  GGX, sampler "karis"  h ~ D(h) (n.h) (Walter et al. 2007, eq. 35-36: cos^2 theta_h =
+                        (1 - xi) / (1 + (alpha^2 - 1) xi)), l = reflect(-n, h); only xi < 1/(1 + alpha^2)
+                        (n.l > 0) is stratified, so no sample is wasted below the horizon.
+                        pdf(l) = D(h) (n.h) / (4 v.h) = D(h) / 4, weight = n.l  (Karis 2013, p. 4).
+  any lobe, "lobe"      l ~ W(n.l) exactly, by inverting the lobe's tabulated CDF in c = n.l;
+                        pdf(l) = W / int W, weight 1. Default for Charlie (whose D peaks at grazing h,
+                        so half-vector sampling puts almost every sample below the horizon) and Lambert.
+
+  xi_k = (k + 1/2) / S stratifies the polar angle, the azimuth is 2 pi radical_inverse_2(k)
+  (Hammersley); each texel turns the whole pattern about n by its own hashed angle.
+  lod0_k = 1/2 log2(Omega_s / Omega_texel) + bias, Omega_s = 1 / (S pdf(l_k))   (Krivanek & Colbert
+  2008, eq. 11), with Omega_texel's mean part here and its variation across the map
+  (-1/2 log2 density at the sample's direction) in the kernel.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bake import layouts, runtime
+from bake.brdf import roughness_to_alpha
+from bake.envmap import EnvMap
+from bake.errors import BakeError, ConfigError
+
+LOBES = ("ggx", "charlie", "lambert")
+LAYOUTS = ("cube", "octahedral")
+
+# Samples per texel of each preset ("reference" is the exact convolution). Measured error and
+# time of each: docs/specular.md (bench/bench_specular.py).
+QUALITY = {"draft": 24, "production": 96, "reference": None}
+# Samples per level: each level has 1/4 of the texels of the one above and a wider lobe whose
+# filtered samples read coarser, noisier-per-sample mips, so the count doubles per level (the
+# total cost stays within 2x that of level 1): S_l = S * 2^(l - 2), at least S_MIN, at most S_MAX.
+# Level 1 (3/4 of all sampled texels, a lobe only a few source texels wide) thus gets S / 2.
+S_MIN = 8
+S_MAX = 8192
+
+
+def level_samples(base, level):
+    """Samples per texel of `level` (>= 1) for a preset or --samples count `base`."""
+    return int(min(max(round(base * 2.0 ** (level - 2)), S_MIN), max(S_MAX, base)))
+
+# lod bias of every filtered sample (Krivanek & Colbert 2008 use +1): blur traded for noise,
+# measured best (0 against -0.5, 0.25, 0.5, 1) for draft and production on the bench panoramas.
+LOD_BIAS = 0.0
+
+# Charlie's D ~ sin(theta_h)^(1/alpha) has no alpha -> 0 limit: under n = v its lobe becomes a
+# ring at the horizon thinner than any texel (alpha = 0.01: ~0.02 rad). Its width is clamped here,
+# as Filament clamps cloth roughness; at 0.1 the ring is ~0.2 rad wide.
+CHARLIE_ALPHA_MIN = 0.1
+
+# Below this alpha a lobe is narrow enough that the texel-size term of the lod is taken once per
+# output texel (at n) instead of once per sample: the log2 is a quarter of a sample's cost.
+DENSITY_PER_SAMPLE_ALPHA = 0.1
+
+# Bright-texel split (split_lights): texels above LIGHT_KAPPA x the mean luminance, at most
+# MAX_LIGHTS of them, become exact point lights. Used on a level when its lobe covers at least
+# LIGHT_MIN_TEXELS source texels (for narrower lobes a texel is no longer a point).
+LIGHT_KAPPA = 16.0
+MAX_LIGHTS = 64
+LIGHT_MIN_TEXELS = 4.0
+LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance
+
+# The working source is at most this many times the output size (see module docstring).
+MAX_SOURCE_SCALE = 2
+
+
+# ---------------------------------------------------------------------------- mip <-> roughness
+def _linear(t):
+    return t
+
+
+def _linear_inv(r):
+    return r
+
+
+def _filament(t):
+    return 1.0 - np.sqrt(np.maximum(1.0 - t, 0.0))
+
+
+def _filament_inv(r):
+    return r * (2.0 - r)
+
+
+def _unity(t):
+    return (1.7 - np.sqrt(np.maximum(2.89 - 2.8 * t, 0.0))) / 1.4
+
+
+def _unity_inv(r):
+    return r * (1.7 - 0.7 * r)
+
+
+# name -> (t = lod / (L - 1) -> roughness, roughness -> t)
+MAPPINGS = {
+    "linear": (_linear, _linear_inv),
+    "filament": (_filament, _filament_inv),
+    "unity": (_unity, _unity_inv),
+}
+
+
+def level_roughness(levels: int, mapping: str = "linear"):
+    """Perceptual roughness of each of `levels` mips (level 0 = 0, last = 1)."""
+    if mapping not in MAPPINGS:
+        raise ConfigError("--mapping", f"unknown mapping {mapping!r} (expected one of {', '.join(MAPPINGS)})")
+    if levels == 1:
+        return [0.0]
+    t = np.arange(levels, dtype=np.float64) / (levels - 1)
+    return [float(np.clip(x, 0.0, 1.0)) for x in MAPPINGS[mapping][0](t)]
+
+
+def roughness_lod(roughness, levels: int, mapping: str = "linear"):
+    """The lod a renderer should read for perceptual `roughness` (inverse of level_roughness)."""
+    return MAPPINGS[mapping][1](np.asarray(roughness, dtype=np.float64)) * (levels - 1)
+
+
+# ---------------------------------------------------------------------------- sample tables
+def radical_inverse_2(k):
+    """Van der Corput radical inverse in base 2 of integer array k (float64 in [0, 1))."""
+    k = np.asarray(k, dtype=np.uint64)
+    out = np.zeros(k.shape, dtype=np.float64)
+    scale = 0.5
+    while np.any(k):
+        out += (k & np.uint64(1)) * scale
+        k = k >> np.uint64(1)
+        scale *= 0.5
+    return out
+
+
+def lobe_weight(lobe, c, alpha):
+    """W(c), c = n.l, up to a constant factor (the same forms as kernels/prefilter.py)."""
+    c = np.asarray(c, dtype=np.float64)
+    pos = c > 0.0
+    if lobe == "ggx":
+        a2 = alpha * alpha
+        t = 0.5 * (1.0 + c) * (a2 - 1.0) + 1.0
+        w = c * a2 / (t * t)
+    elif lobe == "charlie":
+        with np.errstate(divide="ignore"):
+            w = c * np.exp(np.log(np.maximum(1.0 - c, 0.0)) * (0.5 / alpha))
+    elif lobe == "lambert":
+        w = c
+    else:
+        raise ConfigError("--lobe", f"unknown lobe {lobe!r} (expected one of {', '.join(LOBES)})")
+    return np.where(pos, w, 0.0)
+
+
+def _lobe_grid(lobe, alpha):
+    # Grid dense at both ends of [0, 1]: narrow GGX lobes sit at c -> 1, narrow Charlie at c -> 0.
+    g = np.geomspace(1.0e-14, 1.0, 40001)
+    c = np.unique(np.concatenate([[0.0], g, 1.0 - g]))
+    w = lobe_weight(lobe, c, alpha)
+    cdf = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(c))])
+    return c, w, cdf
+
+
+def lobe_norm(lobe, alpha):
+    """(int W d omega, max W) of the lobe as lobe_weight scales it (trapezoid rule in c)."""
+    c, w, cdf = _lobe_grid(lobe, alpha)
+    return 2.0 * np.pi * cdf[-1], float(w.max())
+
+
+def _lobe_inverse_cdf(lobe, alpha, xi):
+    """c = n.l with P(n.l > c) = xi under W(c) dc dphi, and the solid-angle pdf at that c."""
+    c, w, cdf = _lobe_grid(lobe, alpha)
+    total = cdf[-1]
+    # xi = 0 is the top of the lobe (c = 1): integrate from c = 1 down.
+    ck = np.interp((1.0 - xi) * total, cdf, c)
+    pdf = lobe_weight(lobe, ck, alpha) / (2.0 * np.pi * total)
+    return ck, pdf
+
+
+def sample_table(lobe, alpha, count, src_texels, sampler=None, lod_bias=LOD_BIAS):
+    """(count, 4) float32 [l_x, l_y, l_z, lod0] in the tangent frame (z = n) and (count,) weights.
+
+    `src_texels` is the number of level-0 source texels per unit (u, v) area of one face (w * h),
+    so that a sample's lod is 1/2 log2(Omega_s src_texels) + bias - 1/2 log2(density).
+    """
+    sampler = sampler or ("karis" if lobe == "ggx" else "lobe")
+    k = np.arange(count, dtype=np.float64)
+    phi = 2.0 * np.pi * radical_inverse_2(np.arange(count))
+    if sampler == "karis":
+        if lobe != "ggx":
+            raise ConfigError("sampler", f"the karis sampler samples GGX half vectors, not {lobe}")
+        a2 = alpha * alpha
+        xi = (k + 0.5) / count / (1.0 + a2)  # n.l > 0  <=>  cos^2 theta_h > 1/2  <=>  xi < 1/(1 + a2)
+        cos2 = (1.0 - xi) / (1.0 + (a2 - 1.0) * xi)
+        cos_h = np.sqrt(cos2)
+        sin_h = np.sqrt(np.maximum(1.0 - cos2, 0.0))
+        # l = 2 (n.h) h - n
+        lz = 2.0 * cos2 - 1.0
+        lr = 2.0 * cos_h * sin_h
+        d = a2 / (np.pi * (cos2 * (a2 - 1.0) + 1.0) ** 2)
+        pdf = d / 4.0  # pdf(l) = D (n.h) / (4 v.h), n = v
+        kept = 1.0 / (1.0 + a2)  # probability mass of the stratified part
+        omega_s = kept / (count * pdf)
+        weight = lz
+    elif sampler == "lobe":
+        xi = (k + 0.5) / count
+        lz, pdf = _lobe_inverse_cdf(lobe, alpha, xi)
+        lr = np.sqrt(np.maximum(1.0 - lz * lz, 0.0))
+        omega_s = 1.0 / (count * pdf)
+        weight = np.ones(count)
+    else:
+        raise ConfigError("sampler", f"unknown sampler {sampler!r} (expected karis or lobe)")
+    lod0 = 0.5 * np.log2(np.maximum(omega_s * src_texels, 1e-30)) + lod_bias
+    table = np.stack([lr * np.cos(phi), lr * np.sin(phi), lz, lod0], axis=1)
+    return table.astype(np.float32), weight.astype(np.float32)
+
+
+# ---------------------------------------------------------------------------- bright texels
+def split_lights(src: EnvMap, kappa=None, max_lights=None):
+    """(residual EnvMap, light directions (K, 3), light radiance * omega (K, 3)).
+
+    Texels brighter than T keep T (colour kept: scaled by T / luminance) and give the rest to a
+    point light at their centre, T = max(kappa * mean luminance, luminance of the
+    (max_lights + 1)-th brightest texel). residual + lights is exactly the source.
+    """
+    from bake.resample import directions
+
+    kappa = LIGHT_KAPPA if kappa is None else kappa
+    max_lights = MAX_LIGHTS if max_lights is None else max_lights
+    data = src.data.astype(np.float64)
+    omega = src.solid_angles()
+    lum = data @ LUMA
+    mean = float(np.sum(lum * omega) / omega.sum())
+    flat = lum.ravel()
+    thresh = kappa * mean
+    if flat.size > max_lights:
+        kth = np.partition(flat, flat.size - max_lights - 1)[flat.size - max_lights - 1]
+        thresh = max(thresh, float(kth))
+    idx = np.flatnonzero(flat > thresh) if thresh > 0 else np.zeros(0, np.int64)
+    if idx.size == 0:
+        return src, np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32)
+    scale = np.ones_like(lum)
+    np.divide(thresh, lum, out=scale, where=lum > thresh)
+    residual = data * scale[..., None]
+    extra = (data - residual).reshape(-1, 3)[idx] * omega.reshape(-1)[idx, None]
+    dirs = directions(src.layout, src.height, src.width).reshape(-1, 3)[idx]
+    res = EnvMap(src.layout, residual.astype(np.float32), dict(src.meta))
+    return res, dirs.astype(np.float32), extra.astype(np.float32)
+
+
+# ---------------------------------------------------------------------------- the product
+@dataclass
+class SpecularChain:
+    """A prefiltered chain, largest level first, with what a writer needs to label it."""
+
+    layout: str
+    lobe: str
+    mapping: str
+    quality: str
+    levels: list  # [EnvMap], largest first
+    roughness: list  # perceptual roughness per level
+    alpha: list  # lobe width per level (alpha = roughness^2; 0 for the mirror)
+    samples: list  # samples per texel per level: 0 = mirror copy, -1 = exact convolution
+    source_size: int  # face width of the working source the levels were filtered from
+    seconds: dict = field(default_factory=dict)
+
+    def arrays(self):
+        """Levels as (faces, h, w, 3) float32 arrays, largest first."""
+        return [lev.data for lev in self.levels]
+
+    def meta(self):
+        return {
+            "layout": self.layout,
+            "lobe": self.lobe,
+            "mapping": self.mapping,
+            "quality": self.quality,
+            "sizes": [lev.width for lev in self.levels],
+            "roughness": self.roughness,
+            "alpha": self.alpha,
+            "samples": self.samples,
+            "source_size": self.source_size,
+        }
+
+
+def level_sizes(size, layout, min_size=1):
+    """Face widths of the chain: size, size/2, ... down to min_size (GPU mip sizes, floor)."""
+    if size < 1:
+        raise ConfigError("--size", f"size {size} is too small (expected at least 1)")
+    if min_size < 1 or min_size > size:
+        raise ConfigError("--min-size", f"min size {min_size} must be between 1 and the size {size}")
+    sizes = []
+    s = size
+    while s >= min_size:
+        if layout == "octahedral" and s % 2:
+            if not sizes:
+                raise ConfigError("--size", f"octahedral maps need an even size, got {size}")
+            break  # an octahedral level must be even: the chain ends at the last even size
+        sizes.append(s)
+        if s == 1:
+            break
+        s //= 2
+    return sizes
+
+
+def working_size(env, layout, size):
+    """Face width of the working source: the input's own detail, between 1x and 2x the size."""
+    texels = env.faces * env.height * env.width
+    faces = layouts.get(layout).faces
+    native = np.sqrt(texels / faces)
+    scale = 2 if native >= 1.5 * size else 1
+    scale = min(scale, MAX_SOURCE_SCALE)
+    return size * scale
+
+
+def prefilter(
+    env: EnvMap,
+    size: int,
+    layout: str = "cube",
+    lobe: str = "ggx",
+    quality: str = "production",
+    samples: int = None,
+    min_size: int = 1,
+    mapping: str = "linear",
+    sampler: str = None,
+    lod_bias: float = LOD_BIAS,
+    source_size: int = None,
+    lights: bool = True,
+    roughness: list = None,
+    threads: int = None,
+) -> SpecularChain:
+    """The prefiltered chain of `env` in `layout` with face width `size`, largest level first."""
+    wp = runtime.warp()
+    from bake.chain import build_chain
+    from bake.kernels.prefilter import make_exact, make_filtered
+    from bake.resample import resample
+
+    if layout not in LAYOUTS:
+        raise ConfigError("--layout", f"unknown layout {layout!r} (expected one of {', '.join(LAYOUTS)})")
+    if lobe not in LOBES:
+        raise ConfigError("--lobe", f"unknown lobe {lobe!r} (expected one of {', '.join(LOBES)})")
+    if quality not in QUALITY:
+        raise ConfigError("--quality", f"unknown quality {quality!r} (expected one of {', '.join(QUALITY)})")
+    if samples is not None and samples < 1:
+        raise ConfigError("--samples", f"{samples} samples (expected at least 1)")
+    exact = samples is None and quality == "reference"
+    sizes = level_sizes(size, layout, min_size)
+    rough = level_roughness(len(sizes), mapping)
+    if roughness is not None:  # explicit roughness per level (tests, custom chains)
+        if len(roughness) > len(sizes) or min(roughness) < 0 or max(roughness) > 1:
+            raise ConfigError("roughness", f"{len(roughness)} values in [0, 1] expected for at most {len(sizes)} levels")
+        sizes, rough = sizes[: len(roughness)], [float(r) for r in roughness]
+    t0 = time.perf_counter()
+
+    ws = source_size or working_size(env, layout, size)
+    if layout == "octahedral" and ws % 2:
+        raise ConfigError("--size", f"octahedral maps need an even size, got {ws}")
+    if env.layout == layout and env.width == ws and env.height == layouts.get(layout).face_shape(ws)[0]:
+        src = env
+    else:
+        src = resample(env, layout, ws)
+    t1 = time.perf_counter()
+    lay = layouts.get(layout)
+    texel_mean = 4.0 * np.pi / (lay.faces * src.width * src.height)
+    if exact:
+        dirs = _directions64(layout, src.height, src.width)
+        omega = src.solid_angles().reshape(-1)
+        rad = src.data.reshape(-1, 3).astype(np.float64) * omega[:, None]
+        ex_args = [
+            wp.array(dirs, dtype=wp.vec3d, device="cpu"),
+            wp.array(omega, dtype=wp.float64, device="cpu"),
+            wp.array(rad, dtype=wp.vec3d, device="cpu"),
+            int(omega.size),
+        ]
+
+    base = samples if samples is not None else QUALITY[quality]
+    tables, plan = [], []
+    first = 0
+    alphas, counts = [], []
+    for lev, (s, r) in enumerate(zip(sizes, rough)):
+        alpha = roughness_to_alpha(r)
+        if lobe == "charlie":
+            alpha = max(alpha, CHARLIE_ALPHA_MIN)
+        mirror = lobe == "ggx" and r == 0.0
+        alphas.append(0.0 if mirror else alpha)
+        if mirror:
+            counts.append(0)
+            plan.append(None)
+            continue
+        if exact:
+            counts.append(-1)
+            plan.append((alpha, 0, 0, False, 0.0))
+            continue
+        n = level_samples(base, max(lev, 1) if lobe == "ggx" else lev + 1)
+        table, weight = sample_table(lobe, alpha, n, float(src.width * src.height), sampler, lod_bias)
+        norm, peak = lobe_norm(lobe, alpha)
+        use_lights = lights and norm / peak >= LIGHT_MIN_TEXELS * texel_mean
+        tables.append((table, weight))
+        counts.append(n)
+        plan.append((alpha, first, n, use_lights, 1.0 / norm))
+        first += n
+    if tables:
+        tab = wp.array(np.concatenate([t for t, _ in tables]), dtype=wp.vec4, device="cpu")
+        wts = wp.array(np.concatenate([w for _, w in tables]), dtype=float, device="cpu")
+    t2 = time.perf_counter()
+
+    # Chains: of the clamped residual for the levels that take the bright texels as lights, of
+    # the whole source for the others (and for a mirror smaller than the working source).
+    chains = {}
+    no_lights = (wp.zeros(1, dtype=wp.vec3, device="cpu"), wp.zeros(1, dtype=wp.vec3, device="cpu"), 0)
+
+    def chain_for(with_lights):
+        if with_lights not in chains:
+            if with_lights:
+                res, ldir, lrad = split_lights(src)
+                lights_args = no_lights
+                if len(ldir):
+                    lights_args = (wp.array(ldir, dtype=wp.vec3, device="cpu"),
+                                   wp.array(lrad, dtype=wp.vec3, device="cpu"), len(ldir))
+                chains[True] = (build_chain(res), lights_args)
+            else:
+                chains[False] = (build_chain(src), no_lights)
+        return chains[with_lights]
+
+    out_levels = []
+    kernel_s = 0.0
+    for lev, (s, p) in enumerate(zip(sizes, plan)):
+        h, w = lay.face_shape(s)
+        if p is None:  # the mirror
+            if src.width == s:
+                out_levels.append(EnvMap(layout, src.data.copy(), dict(env.meta)))
+            else:
+                out_levels.append(resample(src, layout, s, chain=chain_for(False)[0]))
+            continue
+        n = lay.faces * h * w
+        out = wp.zeros(n, dtype=wp.vec3, device="cpu")
+        if exact:
+            k0 = time.perf_counter()
+            runtime.launch_split(make_exact(lobe, layout), n, [*ex_args, float(p[0]), w, h, out], threads=threads)
+        else:
+            alpha, first, count, use_lights, inv_norm = p
+            ch, (ldir, lrad, nl) = chain_for(use_lights)
+            kernel = make_filtered(lobe, layout, density_per_sample=alpha >= DENSITY_PER_SAMPLE_ALPHA)
+            seed = 0x5EED + lev
+            k0 = time.perf_counter()
+            runtime.launch_split(kernel, n, [ch, tab, wts, first, count, ldir, lrad, nl, float(alpha), float(inv_norm),
+                                             w, h, seed, out], threads=threads)
+        kernel_s += time.perf_counter() - k0
+        out_levels.append(EnvMap(layout, out.numpy().reshape(lay.faces, h, w, 3), dict(env.meta)))
+    t4 = time.perf_counter()
+    return SpecularChain(
+        layout=layout,
+        lobe=lobe,
+        mapping=mapping,
+        quality="custom" if samples is not None else quality,
+        levels=out_levels,
+        roughness=rough,
+        alpha=alphas,
+        samples=counts,
+        source_size=ws,
+        seconds={
+            "source": round(t1 - t0, 4),
+            "tables": round(t2 - t1, 4),
+            "kernel": round(kernel_s, 4),
+            "levels": round(t4 - t2, 4),
+        },
+    )
+
+
+def _directions64(layout, h, w):
+    from bake.resample import directions
+
+    d = directions(layout, h, w).reshape(-1, 3).astype(np.float64)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def relative_rmse(test, ref, omega):
+    """Solid-angle-weighted relative RMSE sqrt(sum w |t - r|^2 / sum w |r|^2) over texels and RGB."""
+    t = np.asarray(test, dtype=np.float64)
+    r = np.asarray(ref, dtype=np.float64)
+    w = np.asarray(omega, dtype=np.float64)[..., None]
+    return float(np.sqrt(np.sum(w * (t - r) ** 2) / np.sum(w * r * r)))

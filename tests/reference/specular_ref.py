@@ -1,0 +1,81 @@
+"""Float64 numpy twin of the specular prefilter, written from the integrals (no warp import).
+
+    L_pre(n) = sum_j W(n.l_j) omega_j L_j / sum_j W(n.l_j) omega_j       (every source texel j)
+
+with W(c) = D(h) c for the microfacet lobes (n = v, so n.h = sqrt((1 + c)/2)) and W(c) = c for
+Lambert. Here D is evaluated from its textbook form (with its constants), unlike the kernels'
+scaled forms, so a shared slip in a scale factor would not cancel.
+
+References
+  Walter et al. 2007, "Microfacet Models for Refraction through Rough Surfaces" (GGX D).
+  Karis 2013, "Real Shading in Unreal Engine 4" (n.l-weighted prefilter).
+  Estevez & Kulla 2017, "Production Friendly Microfacet Sheen BRDF" (Charlie D).
+"""
+
+import numpy as np
+
+# OpenGL cube table (face -> direction for s, t in [-1, 1]); faces +X, -X, +Y, -Y, +Z, -Z
+_CUBE = (
+    lambda s, t: (np.ones_like(s), -t, -s),
+    lambda s, t: (-np.ones_like(s), -t, s),
+    lambda s, t: (s, np.ones_like(s), t),
+    lambda s, t: (s, -np.ones_like(s), -t),
+    lambda s, t: (s, -t, np.ones_like(s)),
+    lambda s, t: (-s, -t, -np.ones_like(s)),
+)
+
+
+def cube_directions(n):
+    """(6, n, n, 3) float64 unit texel-centre directions."""
+    c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    s, t = np.meshgrid(c, c)
+    d = np.stack([np.stack(f(s, t), axis=-1) for f in _CUBE])
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def ggx_d(cos_h, alpha):
+    a2 = alpha * alpha
+    return a2 / (np.pi * (cos_h * cos_h * (a2 - 1.0) + 1.0) ** 2)
+
+
+def charlie_d(cos_h, alpha):
+    sin2 = np.maximum(1.0 - cos_h * cos_h, 0.0)
+    return (2.0 + 1.0 / alpha) * sin2 ** (0.5 / alpha) / (2.0 * np.pi)
+
+
+def lobe(name, c, alpha):
+    """W(c) for c = n.l (zero below the horizon)."""
+    c = np.asarray(c, dtype=np.float64)
+    cos_h = np.sqrt(np.clip(0.5 * (1.0 + c), 0.0, 1.0))
+    if name == "ggx":
+        w = ggx_d(cos_h, alpha) * c
+    elif name == "charlie":
+        w = charlie_d(cos_h, alpha) * c
+    elif name == "lambert":
+        w = c
+    else:
+        raise ValueError(name)
+    return np.where(c > 0.0, w, 0.0)
+
+
+def exact_convolution(src_dirs, src_omega, src_rad, out_dirs, name, alpha, chunk=512):
+    """(N_out, 3) prefiltered radiance at out_dirs (N_out, 3) from source texels (N_src, ...)."""
+    d = np.asarray(src_dirs, np.float64).reshape(-1, 3)
+    om = np.asarray(src_omega, np.float64).reshape(-1)
+    L = np.asarray(src_rad, np.float64).reshape(-1, 3)
+    n = np.asarray(out_dirs, np.float64).reshape(-1, 3)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    out = np.empty((n.shape[0], 3))
+    for a in range(0, n.shape[0], chunk):
+        c = n[a : a + chunk] @ d.T
+        if name == "charlie" and alpha < 0.05:
+            # sin^(1/alpha) underflows float64 for small alpha: weigh in logs, relative to the row's
+            # largest weight (the constant factors cancel in the ratio)
+            with np.errstate(divide="ignore"):
+                lw = np.log(np.maximum(c, 0.0)) + (0.5 / alpha) * np.log(np.clip(0.5 * (1.0 - c), 0.0, 1.0)) + np.log(om)
+            w = np.exp(lw - lw.max(axis=1, keepdims=True))
+            out[a : a + chunk] = (w @ L) / w.sum(axis=1, keepdims=True)
+            continue
+        w = lobe(name, c, alpha) * om
+        out[a : a + chunk] = (w @ L) / w.sum(axis=1, keepdims=True)
+    return out

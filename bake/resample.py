@@ -7,12 +7,18 @@ from bake.chain import build_chain
 from bake.envmap import EnvMap
 from bake.errors import BakeError
 
-# Sub-samples per destination texel side. Each reads a trilinear mip matched to its own
-# footprint, so 2x2 already filters any shrink factor; more only sharpens the footprint shape.
-SUPERSAMPLE = 2
+# Sub-samples per source texel side (spacing 1/DENSITY of a source texel), and the most
+# sub-samples per destination texel side before coarser mip levels take over.
+DENSITY = 2.0
+N_MAX = 1024
+# Destination texels holding more than this share of the total power are resampled again at
+# REFINE_DENSITY sub-samples per source texel side (up to REFINE_N_MAX per destination side).
+REFINE_SHARE = 1.0e-4
+REFINE_DENSITY = 8.0
+REFINE_N_MAX = 4096
 
 
-def resample(env: EnvMap, to: str, size: int, ss: int = SUPERSAMPLE, chain=None) -> EnvMap:
+def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, chain=None, refine=True) -> EnvMap:
     """`env` in layout `to` at `size` (face width; lat-long: the full width)."""
     wp = runtime.warp()
     from bake.kernels.resample import make_resample
@@ -26,7 +32,16 @@ def resample(env: EnvMap, to: str, size: int, ss: int = SUPERSAMPLE, chain=None)
     n = lay.faces * h * w
     out = wp.zeros(n, dtype=wp.vec3, device="cpu")
     kernel = make_resample(env.layout, to)
-    runtime.launch_split(kernel, n, [ch, float(env.width * env.height), w, h, int(ss), out])
+    src_texels = float(env.width * env.height)
+    everything = wp.zeros(0, dtype=wp.int32, device="cpu")
+    runtime.launch_split(kernel, n, [ch, src_texels, w, h, float(density), int(n_max), everything, out])
+    if refine and density < REFINE_DENSITY:
+        omega = lay.texel_solid_angle(h, w).reshape(-1)
+        power = omega * np.abs(out.numpy()).sum(axis=1)
+        hot = np.nonzero(power > REFINE_SHARE * power.sum())[0].astype(np.int32)
+        if hot.size:
+            todo = wp.array(hot, dtype=wp.int32, device="cpu")
+            runtime.launch_split(kernel, int(hot.size), [ch, src_texels, w, h, REFINE_DENSITY, REFINE_N_MAX, todo, out])
     data = out.numpy().reshape(lay.faces, h, w, 3)
     return EnvMap(to, data, dict(env.meta))
 

@@ -52,5 +52,5 @@ def names():
 
 
 def _load():
-    if not _REGISTRY:
-        from bake.layouts import angular, cube, latlong, octahedral, paraboloid, sphere  # noqa: F401
+    # Importing the modules registers them (idempotent once they are in sys.modules).
+    from bake.layouts import angular, cube, latlong, octahedral, paraboloid, sphere  # noqa: F401

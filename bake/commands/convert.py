@@ -1,0 +1,71 @@
+"""bake convert IN OUT --to LAYOUT [--size N]: change an environment's layout."""
+
+import json
+import time
+
+import click
+
+from bake.commands._common import input_options, load_input
+from bake.writers.envmap import TARGETS
+
+
+def default_size(env, to):
+    """A destination size that keeps about the source's texel solid angle."""
+    import numpy as np
+
+    texels = env.faces * env.width * env.height
+    per_face = {"latlong": 0.5, "cube": 6, "paraboloid": 2 * np.pi / 4, "sphere": np.pi / 4, "angular": np.pi / 4, "octahedral": 1}
+    layout = "cube" if to in ("hcross", "vcross", "hstrip", "vstrip", "faces") else to
+    if layout == "latlong":
+        n = int(round(np.sqrt(2 * texels)))
+    else:
+        n = int(round(np.sqrt(texels / per_face[layout])))
+    if layout == "octahedral":
+        n += n % 2
+    return max(n, 2 if layout == "octahedral" else 1)
+
+
+@click.command(name="convert")
+@click.argument("src", metavar="IN")
+@click.argument("out", metavar="OUT")
+@click.option("--to", "to", type=click.Choice(TARGETS), required=True, help="Destination layout or cube packing.")
+@click.option("--size", type=click.IntRange(min=1), default=None,
+              help="Face width (lat-long: full width). Default keeps the source's texel density.")
+@click.option("--supersample", type=click.IntRange(1, 8), default=2, show_default=True,
+              help="Sub-samples per destination texel side (each trilinear at its own footprint).")
+@click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops, for PNG/JPEG previews only.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was done as JSON.")
+@input_options
+def command(src, out, to, size, supersample, exposure, as_json, from_layout, nonfinite, colorspace, working_space):
+    """Convert IN to another layout, filtered by each destination texel's footprint.
+
+    OUT's extension picks the format (EXR, HDR, PFM, TIFF; PNG/JPEG as tone-mapped previews).
+    Use {face} in OUT for one file per cube face (px nx py ny pz nz) or paraboloid face.
+    """
+    from bake.resample import resample
+    from bake.writers.envmap import write_envmap
+
+    t0 = time.perf_counter()
+    env = load_input(src, from_layout, nonfinite, colorspace, working_space)
+    t1 = time.perf_counter()
+    layout = "cube" if to in ("hcross", "vcross", "hstrip", "vstrip", "faces") else to
+    size = size or default_size(env, to)
+    result = resample(env, layout, size, ss=supersample)
+    t2 = time.perf_counter()
+    files = write_envmap(out, result, packing=to if layout == "cube" and to != "cube" else None, exposure=exposure)
+    t3 = time.perf_counter()
+    before, after = env.mean_radiance(), result.mean_radiance()
+    summary = {
+        "input": src,
+        "from": env.layout,
+        "to": to,
+        "size": size,
+        "files": files,
+        "mean_radiance_in": before.tolist(),
+        "mean_radiance_out": after.tolist(),
+        "seconds": {"read": round(t1 - t0, 4), "resample": round(t2 - t1, 4), "write": round(t3 - t2, 4)},
+    }
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        click.echo(f"{src} ({env.layout} {env.width}x{env.height}) -> {', '.join(files)} ({to} {size}) in {t3 - t0:.2f} s")

@@ -152,16 +152,17 @@ ST_PETERS = np.array([
 
 # (file, --from, published table, scale noted in SOURCES.md, frame matrix world -> R&H, tolerance
 # as a fraction of max |L00|). Frames: the angular map's centre is world -Z (R&H z) -> "rh";
-# crosses unpack with the front (centre) cell as +Z, which SOURCES.md names R&H z -> identity;
+# crosses are read as inside views with the front (centre) cell looking at world -Z, the same
+# frame as the angular map (bake.layouts.cube) -> "rh" too;
 # grace_latlong.exr is upside down: x_RH = x, y_RH = -y, z_RH = -z of bake's lat-long directions.
 # Tolerances: SOURCES.md's own throw-away projections agreed to 0.09-0.5 % of |L00|; ours uses
 # exact texel solid angles and texel centres (prefilter.c: no half-pixel offset, sinc weights),
 # which moves each coefficient by up to ~0.3 % of |L00|.
 PROBES = [
     ("angular/rnl_probe.hdr", "angular", EUCALYPTUS, 9.9716, I.FRAMES["rh"], 0.004),
-    ("cross/rnl_cross.hdr", None, EUCALYPTUS, 9.99, np.eye(3), 0.005),
-    ("cross/stpeters_cross.hdr", None, ST_PETERS, 9.98, np.eye(3), 0.005),
-    ("cross/grace_cross.hdr", None, GRACE_RH, 127.96 / 10, np.eye(3), 0.007),
+    ("cross/rnl_cross.hdr", None, EUCALYPTUS, 9.99, I.FRAMES["rh"], 0.005),
+    ("cross/stpeters_cross.hdr", None, ST_PETERS, 9.98, I.FRAMES["rh"], 0.005),
+    ("cross/grace_cross.hdr", None, GRACE_RH, 127.96 / 10, I.FRAMES["rh"], 0.007),
     ("latlong/grace_latlong.exr", None, GRACE_RH, 1.0 / 10, np.diag([1.0, -1.0, -1.0]), 0.007),
 ]
 

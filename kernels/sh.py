@@ -20,7 +20,10 @@ Projection (the notes' k_Lj = sum_t f_j(r[t]) L[t] dw[t], with exact texel solid
 `make_project(basis, n)` specialises one kernel per basis function family (SH order, or a
 fixed set of spherical Gaussian lobes whose parameters come in as an array). The layout enters
 only through the per-texel direction table (built by the layout's `to_dir`, kernels/resample
-`make_directions`) and the exact solid angles, so no kernel is written per layout.
+`make_directions`) and the exact solid angles, so no kernel is written per layout. The one
+specialisation is the lat-long layout (`make_project_latlong`), whose separable geometry turns
+the projection into per-row azimuthal Fourier sums: no direction table, no frame multiply,
+the same quadrature sum to rounding.
 
 Texels outside a disk layout's domain have zero solid angle; the caller zeroes their radiance
 (they may hold anything, even NaN) so the loops need no branch (a branch costs 2x here: every
@@ -231,6 +234,97 @@ def make_project(basis: str, n: int):
     return _cache[key]
 
 
+
+def make_project_latlong(n: int):
+    """Lat-long projection as per-row Fourier sums: for every row, the first n azimuthal
+    harmonics of each colour channel,
+
+        F[row, 0]     = sum_col L(row, col)
+        F[row, k]     = sum_col L(row, col) cos(k phi_col)          k = 1..n
+        F[row, n + k] = sum_col L(row, col) sin(k phi_col)
+
+    Why this is the whole projection: on a lat-long row theta is constant and d = (sin theta
+    sin phi, cos theta, -sin theta cos phi) (kernels/layouts.py), so any polynomial of degree
+    <= n in M d -- every SH basis function of band <= n, in any frame M -- is a trigonometric
+    polynomial of degree <= n in phi with theta-dependent coefficients a_ik(row), and the texel
+    solid angle depends only on the row. Hence
+
+        L_i = sum_row omega_row sum_k a_ik(row) F[row, k]                        (exact)
+
+    The caller tabulates a_ik (and folds the frame into it) in float64 numpy; the kernel never
+    reads a direction, never multiplies by a frame, and does (2n + 1) x 3 multiply-adds per
+    texel, fewer with the mirror pairing below.
+
+    Mirror pairing: columns col and w-1-col sit at -phi and +phi (phi_col = 2 pi ((col + 1/2)/w
+    - 1/2)), so cosines see their sum and sines their difference; one table row serves both. An
+    odd width has a centre column at phi = 0 (cos = 1, sin = 0).
+
+    Sums are float64 (no pre-scaling of the radiance needed: float32 radiance times 2048 columns
+    cannot overflow), one thread per row, each writing its own row: bit-identical for any thread
+    count. cos_t / sin_t: (w // 2, n) tables of cos(k phi_col), sin(k phi_col), k = 1..n.
+    """
+    key = ("project_latlong", n)
+    if key in _cache:
+        return _cache[key]
+    vc = wp.types.vector(length=n + 1, dtype=wp.float64)
+    vs = wp.types.vector(length=n, dtype=wp.float64)
+
+    @wp.kernel(module="unique")
+    def project_latlong(
+        radiance: wp.array2d(dtype=wp.vec3),  # (rows, w) linear RGB
+        cos_t: wp.array2d(dtype=wp.float64),  # (w // 2, n)
+        sin_t: wp.array2d(dtype=wp.float64),  # (w // 2, n)
+        out: wp.array3d(dtype=wp.float64),  # (rows, 2 n + 1, 3)
+        offset: int,
+    ):
+        row = wp.tid() + offset
+        w = radiance.shape[1]
+        half = w // 2
+        cr = vc()
+        cg = vc()
+        cb = vc()
+        sr = vs()
+        sg = vs()
+        sb = vs()
+        for col in range(half):
+            a = radiance[row, col]
+            b = radiance[row, w - 1 - col]
+            er = f64(a[0]) + f64(b[0])
+            eg = f64(a[1]) + f64(b[1])
+            eb = f64(a[2]) + f64(b[2])
+            odr = f64(a[0]) - f64(b[0])
+            odg = f64(a[1]) - f64(b[1])
+            odb = f64(a[2]) - f64(b[2])
+            cr[0] += er
+            cg[0] += eg
+            cb[0] += eb
+            for k in range(wp.static(n)):
+                c = cos_t[col, k]
+                s = sin_t[col, k]
+                cr[k + 1] += c * er
+                cg[k + 1] += c * eg
+                cb[k + 1] += c * eb
+                sr[k] += s * odr
+                sg[k] += s * odg
+                sb[k] += s * odb
+        if w % 2 == 1:  # centre column, phi = 0
+            m = radiance[row, half]
+            for k in range(wp.static(n + 1)):
+                cr[k] += f64(m[0])
+                cg[k] += f64(m[1])
+                cb[k] += f64(m[2])
+        for k in range(wp.static(n + 1)):
+            out[row, k, 0] = cr[k]
+            out[row, k, 1] = cg[k]
+            out[row, k, 2] = cb[k]
+        for k in range(wp.static(n)):
+            out[row, n + 1 + k, 0] = sr[k]
+            out[row, n + 1 + k, 1] = sg[k]
+            out[row, n + 1 + k, 2] = sb[k]
+
+    _cache[key] = project_latlong
+    return project_latlong
+
 @wp.kernel(module="unique")
 def project_sh2_rows(
     radiance: wp.array2d(dtype=wp.vec3),
@@ -372,4 +466,4 @@ def make_evaluate(basis: str, n: int):
     return _cache[key]
 
 
-__all__ = ["make_project", "project_sh2_rows", "make_evaluate", "basis_func", "PI"]
+__all__ = ["make_project", "make_project_latlong", "project_sh2_rows", "make_evaluate", "basis_func", "PI"]

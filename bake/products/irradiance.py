@@ -250,8 +250,81 @@ def _radiance_scale(data):
     return 1.0 / peak if peak > 0 and np.isfinite(peak) else 1.0
 
 
+_latlong_cache = {}
+
+
+def latlong_fourier_tables(h, w, order, M):
+    """Tables of the lat-long SH projection (kernels/sh.py `make_project_latlong`), cached.
+
+    Returns (n, cos_t, sin_t, W):
+      n             azimuthal harmonics the kernel sums (>= order: Y_i(M d) on a row is a
+                    trigonometric polynomial of degree <= its band in phi)
+      cos_t, sin_t  (w // 2, n) float64 cos(k phi_col), sin(k phi_col), k = 1..n, at the texel
+                    centres phi_col = 2 pi ((col + 1/2) / w - 1/2) of the left half
+      W             (h, (order+1)^2, 2n + 1) float64: omega_row * a_ik(row), so that
+                    L_i = sum_row sum_k W[row, i, k] F[row, k]
+
+    a_ik(row) are the Fourier coefficients of phi -> Y_i(M d(theta_row, phi)), taken by the
+    discrete Fourier transform on N = 4 (n + 1) equispaced azimuths: exact for a trigonometric
+    polynomial of degree n < N / 2 (discrete orthogonality), so the frame (any 3x3 M) and the
+    basis enter here, in float64, and the sum over texels is the same quadrature as the generic
+    kernel's, sum_t Y_i(M d_t) L_t omega_t, up to rounding. theta_row = pi (row + 1/2) / h and
+    omega_row = (2 pi / w) (cos theta_row0 - cos theta_row1) exactly (bake/layouts/latlong.py).
+    """
+    n = 2 if order <= 2 else 4  # two kernels serve the four orders
+    key = (h, w, order, np.asarray(M, np.float64).tobytes())
+    if key in _latlong_cache:
+        return _latlong_cache[key]
+    k = np.arange(1, n + 1, dtype=np.float64)
+    phi_col = 2.0 * np.pi * ((np.arange(w // 2, dtype=np.float64) + 0.5) / w - 0.5)
+    cos_t = np.ascontiguousarray(np.cos(np.outer(phi_col, k)))
+    sin_t = np.ascontiguousarray(np.sin(np.outer(phi_col, k)))
+    N = 4 * (n + 1)
+    phi = 2.0 * np.pi * np.arange(N, dtype=np.float64) / N
+    theta = np.pi * (np.arange(h, dtype=np.float64) + 0.5) / h
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    d = np.stack(np.broadcast_arrays(st * np.sin(phi), ct, -st * np.cos(phi)), axis=-1)  # (h, N, 3)
+    Y = sh_basis(d @ np.asarray(M, np.float64).T, order)  # (h, N, nb)
+    A = np.empty((h, Y.shape[-1], 2 * n + 1))
+    A[:, :, 0] = Y.mean(axis=1)
+    A[:, :, 1 : n + 1] = np.einsum("rji,jk->rik", Y, np.cos(np.outer(phi, k))) * (2.0 / N)
+    A[:, :, n + 1 :] = np.einsum("rji,jk->rik", Y, np.sin(np.outer(phi, k))) * (2.0 / N)
+    omega_row = layouts.get("latlong").texel_solid_angle(h, w)[0, :, 0]
+    W = A * omega_row[:, None, None]
+    if len(_latlong_cache) > 8:
+        _latlong_cache.pop(next(iter(_latlong_cache)))
+    _latlong_cache[key] = (n, cos_t, sin_t, W)
+    return _latlong_cache[key]
+
+
+def _project_latlong(env: EnvMap, order, Mnp):
+    """sum_t Y_i(M d_t) L_t omega_t of a lat-long map by per-row Fourier sums (see
+    `latlong_fourier_tables`): no direction table, no frame multiply in the kernel."""
+    wp = runtime.warp()
+    from bake.kernels.sh import make_project_latlong
+
+    h, w = env.height, env.width
+    n, cos_t, sin_t, W = latlong_fourier_tables(h, w, order, Mnp)
+    kernel = make_project_latlong(n)
+    rad = wp.array(env.data.reshape(h, w, 3), dtype=wp.vec3, device="cpu", copy=False)
+    out = wp.empty((h, 2 * n + 1, 3), dtype=wp.float64, device="cpu")
+    ca = wp.array(cos_t, dtype=wp.float64, device="cpu", copy=False)
+    sa = wp.array(sin_t, dtype=wp.float64, device="cpu", copy=False)
+    runtime.launch_split(kernel, h, [rad, ca, sa, out])
+    # float64 sum over rows in a fixed order: the same bits for any thread count
+    return np.einsum("rik,rkc->ic", W, out.numpy())
+
+
 def project(env: EnvMap, basis: str, n: int, frame="yup", params=None):
-    """sum_t f_i(M d_t) L_t omega_t for a kernels/sh.py basis family -> (length, 3) float64."""
+    """sum_t f_i(M d_t) L_t omega_t for a kernels/sh.py basis family -> (length, 3) float64.
+    SH of a lat-long map take the separable per-row path; everything else the texel tables."""
+    if basis == "sh" and env.layout == "latlong":
+        return _project_latlong(env, n, frame_matrix(frame))
+    return project_texels(env, basis, n, frame, params)
+
+
+def project_texels(env: EnvMap, basis: str, n: int, frame="yup", params=None):
+    """The generic projection of any layout from its direction and solid-angle tables."""
     wp = runtime.warp()
     from bake.kernels.sh import make_project, project_sh2_rows
 

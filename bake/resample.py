@@ -14,6 +14,7 @@ N_MAX = 1024
 # Destination texels holding more than this share of the total power are resampled again at
 # REFINE_DENSITY sub-samples per source texel side (up to REFINE_N_MAX per destination side).
 REFINE_SHARE = 1.0e-4
+REFINE_BUDGET = 8.0e6
 REFINE_DENSITY = 8.0
 REFINE_N_MAX = 4096
 
@@ -34,14 +35,20 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
     kernel = make_resample(env.layout, to)
     src_texels = float(env.width * env.height)
     everything = wp.zeros(0, dtype=wp.int32, device="cpu")
-    runtime.launch_split(kernel, n, [ch, src_texels, w, h, float(density), int(n_max), everything, out])
+    runtime.launch_split(kernel, n, [ch, src_texels, float(env.width), float(env.height), w, h, float(density), int(n_max), everything, out])
     if refine and density < REFINE_DENSITY:
         omega = lay.texel_solid_angle(h, w).reshape(-1)
         power = omega * np.abs(out.numpy()).sum(axis=1)
         hot = np.nonzero(power > REFINE_SHARE * power.sum())[0].astype(np.int32)
         if hot.size:
-            todo = wp.array(hot, dtype=wp.int32, device="cpu")
-            runtime.launch_split(kernel, int(hot.size), [ch, src_texels, w, h, REFINE_DENSITY, REFINE_N_MAX, todo, out])
+            # The refinement costs about (density^2 x source texels under the hot texels): keep
+            # it within REFINE_BUDGET sub-samples by lowering its density if need be.
+            src_per_texel = (env.faces * env.width * env.height) / n
+            cost = hot.size * src_per_texel * REFINE_DENSITY**2
+            dens = REFINE_DENSITY * min(1.0, np.sqrt(REFINE_BUDGET / max(cost, 1.0)))
+            if dens > density:
+                todo = wp.array(hot, dtype=wp.int32, device="cpu")
+                runtime.launch_split(kernel, int(hot.size), [ch, src_texels, float(env.width), float(env.height), w, h, float(dens), REFINE_N_MAX, todo, out])
     data = out.numpy().reshape(lay.faces, h, w, 3)
     return EnvMap(to, data, dict(env.meta))
 

@@ -42,6 +42,8 @@ def make_resample(src: str, dst: str):
         def resample(
             chain: Chain,
             src_texels: float,  # level-0 texels per unit (u, v) area of one source face: w * h
+            src_w: float,
+            src_h: float,
             w: int,
             h: int,
             density: float,  # sub-samples per source texel side (2: half-texel spacing)
@@ -63,13 +65,31 @@ def make_resample(src: str, dst: str):
             if dst_inside(f, uc, vc) > 0.0:
                 fuv = src_from_dir(dst_to_dir(f, uc, vc))
                 ratio = dst_density(f, uc, vc) / texels / wp.max(src_density(int(fuv[0]), fuv[1], fuv[2]) / src_texels, 1.0e-30)
-                n = wp.clamp(int(wp.ceil(density * wp.sqrt(ratio))), 1, n_max)
+                # Where the map is anisotropic (sphere-map rim, lat-long poles) the footprint is
+                # a long ellipse: count sub-samples along its major axis, from the Jacobian of
+                # destination -> source texel coordinates (quarter-texel differences).
+                stretch = wp.sqrt(ratio)
+                du = src_from_dir(dst_to_dir(f, uc + 0.25 / float(w), vc))
+                dv = src_from_dir(dst_to_dir(f, uc, vc + 0.25 / float(h)))
+                if int(du[0]) == int(fuv[0]) and int(dv[0]) == int(fuv[0]):
+                    j00 = (du[1] - fuv[1]) * src_w * 4.0
+                    j10 = (du[2] - fuv[2]) * src_h * 4.0
+                    j01 = (dv[1] - fuv[1]) * src_w * 4.0
+                    j11 = (dv[2] - fuv[2]) * src_h * 4.0
+                    if wp.abs(j00) < 0.5 * src_w and wp.abs(j01) < 0.5 * src_w:  # not across a wrap
+                        g00 = j00 * j00 + j10 * j10  # J^T J
+                        g01 = j00 * j01 + j10 * j11
+                        g11 = j01 * j01 + j11 * j11
+                        big = 0.5 * (g00 + g11) + wp.sqrt(0.25 * (g00 - g11) * (g00 - g11) + g01 * g01)
+                        stretch = wp.max(stretch, wp.sqrt(big))
+                n = wp.clamp(int(wp.ceil(density * stretch)), 1, n_max)
             else:
                 n = wp.clamp(int(density) * 2, 1, n_max)  # centre outside a disk: find the covered part
             inv_sub = 1.0 / (texels * float(n * n))
             bias = wp.log2(density)
-            acc = wp.vec3(0.0)
-            wsum = float(0.0)
+            # float64 sums: up to n_max^2 terms per texel
+            acc = wp.vec3d(0.0)
+            wsum = wp.float64(0.0)
             for sy in range(n):
                 for sx in range(n):
                     u = (float(x) + (float(sx) + 0.5) / float(n)) / float(w)
@@ -80,10 +100,12 @@ def make_resample(src: str, dst: str):
                         sf = int(fuv[0])
                         omega_src = wp.max(src_density(sf, fuv[1], fuv[2]) / src_texels, 1.0e-30)
                         lod = 0.5 * wp.log2(wp.max(wt * inv_sub / omega_src, 1.0e-30)) + bias
-                        acc += wt * chain_trilinear(chain, sf, fuv[1], fuv[2], lod)
-                        wsum += wt
-            if wsum > 0.0:
-                out[i] = acc / wsum
+                        c = wt * chain_trilinear(chain, sf, fuv[1], fuv[2], lod)
+                        acc += wp.vec3d(wp.float64(c[0]), wp.float64(c[1]), wp.float64(c[2]))
+                        wsum += wp.float64(wt)
+            if wsum > wp.float64(0.0):
+                m = acc / wsum
+                out[i] = wp.vec3(float(m[0]), float(m[1]), float(m[2]))
             else:
                 # Outside the destination's domain (corners of a disk layout): continue the
                 # mapping from the texel centre so bilinear filtering at the rim reads no black.

@@ -42,7 +42,12 @@ def clipped_area(h, w):
     xs, ys = texel_edges(h, w)
     x0, x1 = xs[None, :-1], xs[None, 1:]
     y1, y0 = ys[:-1, None], ys[1:, None]
-    return _below_left(x1, y1) - _below_left(x0, y1) - _below_left(x1, y0) + _below_left(x0, y0)
+    area = _below_left(x1, y1) - _below_left(x0, y1) - _below_left(x1, y0) + _below_left(x0, y0)
+    # The four-term difference leaves +-1e-17 of rounding on texels wholly outside the disk:
+    # those (nearest point beyond the rim) are exactly zero, and no texel is negative.
+    nx = np.where((x0 <= 0) & (x1 >= 0), 0.0, np.minimum(np.abs(x0), np.abs(x1)))
+    ny = np.where((y0 <= 0) & (y1 >= 0), 0.0, np.minimum(np.abs(y0), np.abs(y1)))
+    return np.where(nx * nx + ny * ny >= 1.0, 0.0, np.maximum(area, 0.0))
 
 
 def clipped_integral(h, w, density):

@@ -1,0 +1,45 @@
+# bake: make install | demo | test | bench | examples | lint
+PY ?= .venv/bin/python
+BAKE ?= .venv/bin/bake
+OUT ?= out
+
+.PHONY: install demo test bench bench-convert bench-specular bench-irradiance bench-brdf examples lint clean
+
+install: .venv/installed
+.venv/installed: pyproject.toml
+	python3 -m venv .venv
+	.venv/bin/pip install -q --upgrade pip
+	.venv/bin/pip install -q -e '.[test,bench,report]'
+	touch $@
+
+# The main job on a built-in procedural sky: nothing is downloaded.
+demo: install
+	mkdir -p $(OUT)
+	$(BAKE) info procedural:sky
+	$(BAKE) convert procedural:sky $(OUT)/sky_cross.exr --to hcross --size 256
+	$(BAKE) specular procedural:sky $(OUT)/sky_specular.exr --size 128
+	$(BAKE) irradiance procedural:sky $(OUT)/sky_irradiance.json --basis sh2,ambient_cube,hl2
+	$(BAKE) dfg $(OUT)/dfg.exr --size 64 --samples 4096
+
+test: install
+	$(PY) -m pytest -q tests
+
+bench: bench-convert bench-specular bench-irradiance bench-brdf
+
+bench-convert: install
+	$(PY) bench/bench_convert.py
+bench-specular: install
+	$(PY) bench/bench_specular.py
+bench-irradiance: install
+	$(PY) bench/bench_irradiance.py
+bench-brdf: install
+	$(PY) bench/bench_brdf.py
+
+examples: install
+	$(MAKE) -C examples BAKE=$(abspath $(BAKE))
+
+lint: install
+	$(PY) -m compileall -q bake kernels tests bench
+
+clean:
+	rm -rf $(OUT) build *.egg-info

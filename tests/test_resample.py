@@ -1,0 +1,208 @@
+"""Resampling between layouts: constant in -> constant out, power kept, round trips, seams,
+no aliasing on shrink, smooth upscale, orientation through every layout, determinism."""
+
+import os
+
+import numpy as np
+import pytest
+
+from bake import ingest, procedural
+from bake.envmap import EnvMap
+from bake.resample import directions, lookup, resample
+from tests.conftest import shared
+from tests.reference import layouts_ref as ref
+
+LAYOUTS = ["latlong", "cube", "sphere", "angular", "paraboloid", "octahedral"]
+SIZES = {"latlong": 256, "cube": 64, "sphere": 128, "angular": 128, "paraboloid": 64, "octahedral": 128}
+
+
+def smooth_env(layout="latlong", h=128, w=256):
+    """A smooth analytic environment: 1 + a dipole and a quadrupole, different per channel."""
+    d = directions(layout, h, w).astype(np.float64)
+    r = 1.0 + 0.5 * d[..., 0] + 0.3 * d[..., 1] ** 2
+    g = 1.0 + 0.4 * d[..., 2] - 0.2 * d[..., 0] * d[..., 1]
+    b = 1.5 + 0.5 * d[..., 1]
+    return EnvMap(layout, np.stack([r, g, b], -1))
+
+
+def analytic(d):
+    r = 1.0 + 0.5 * d[..., 0] + 0.3 * d[..., 1] ** 2
+    g = 1.0 + 0.4 * d[..., 2] - 0.2 * d[..., 0] * d[..., 1]
+    b = 1.5 + 0.5 * d[..., 1]
+    return np.stack([r, g, b], -1)
+
+
+@pytest.fixture(scope="module")
+def sky():
+    return procedural.make("procedural:sky", size=512)
+
+
+@pytest.mark.parametrize("to", LAYOUTS)
+def test_constant_in_constant_out(to):
+    env = EnvMap("latlong", np.full((1, 64, 128, 3), 2.5, np.float32))
+    out = resample(env, to, SIZES[to] // 2)
+    # every output texel is a normalised weighted mean of 2.5: float32 rounding only
+    np.testing.assert_allclose(out.data, 2.5, rtol=1e-6)
+    back = resample(out, "latlong", 64)
+    np.testing.assert_allclose(back.data, 2.5, rtol=1e-6)
+
+
+@pytest.mark.parametrize("to", LAYOUTS)
+def test_mean_radiance_kept(to, sky):
+    """The solid-angle-weighted mean changes by at most 0.1% (sky with a 5e4 sun disk)."""
+    for size in (SIZES[to], SIZES[to] // 4):
+        out = resample(sky, to, size)
+        rel = np.abs(out.mean_radiance() / sky.mean_radiance() - 1)
+        assert rel.max() < 1e-3, (to, size, rel)
+
+
+@pytest.mark.parametrize("to", LAYOUTS)
+def test_values_match_the_analytic_function(to):
+    """A converted smooth environment equals the function at texel centres: the error is the
+    box filter over one texel (second order in the texel size) plus bilinear interpolation."""
+    env = smooth_env(h=256, w=512)
+    out = resample(env, to, SIZES[to])
+    d = directions(to, out.height, out.width).astype(np.float64)
+    want = analytic(d)
+    inside = out.solid_angles() > 0
+    if to in ("sphere", "angular"):
+        # towards the rim of these maps a texel stretches over a long arc of the sphere (around
+        # -Z for the mirror ball, +Z for the probe) and its mean is no longer the value at its
+        # centre: compare where texels span a few degrees at most
+        inside &= d[..., 2] > -0.7 if to == "sphere" else d[..., 2] < 0.7
+    err = np.abs(out.data - want)[inside]
+    # the function changes by <= 1.2 per radian; texels are <= 0.03 rad: filter error < 1%
+    assert err.max() < 0.01, (to, err.max())
+
+
+@pytest.mark.parametrize("to", LAYOUTS)
+def test_round_trip_through_every_layout(to):
+    env = smooth_env(h=128, w=256)
+    mid = resample(env, to, SIZES[to])
+    back = resample(mid, "latlong", 256)
+    err = np.abs(back.data - env.data)
+    d = directions("latlong", 128, 256)
+    if to == "sphere":
+        err = err[d[..., 2] > -0.9]  # the mirror ball squeezes -Z into its rim
+    # two box filters of ~1 texel each on a function varying <= 1.2 / rad: < 1%
+    assert err.max() < 0.01, (to, err.max())
+
+
+@pytest.mark.parametrize("to", LAYOUTS)
+def test_axis_colours_land_where_they_belong(to):
+    env = procedural.make("procedural:axes", size=256)
+    out = resample(env, to, SIZES[to])
+    axes = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    # 10 degrees off each axis (never on a face edge), in four directions around it
+    for i, a in enumerate(axes):
+        t = np.cross(a, [0.3, 0.5, 0.8])
+        t /= np.linalg.norm(t)
+        b = np.cross(a, t)
+        for off in (t, -t, b, -b):
+            dirv = a * np.cos(0.17) + off * np.sin(0.17)
+            if to == "sphere" and i == 5:
+                continue  # -Z is the mirror ball's rim
+            got = lookup(out, to, dirv[None])[0]
+            np.testing.assert_allclose(got, procedural.AXIS_COLOURS[i], atol=0.02, err_msg=f"{to} axis {i}")
+
+
+def test_no_aliasing_when_shrinking():
+    """Fine stripes (24 cycles around) shrunk to an 8 cube equal each texel's exact box mean
+    (twin: 64x64 points of the analytic stripes per texel); point sampling would be off by up to
+    the full stripe contrast (1)."""
+    def stripes(d):
+        return 1.0 + np.sign(np.sin(24 * np.arctan2(d[..., 0], -d[..., 2])))
+
+    d = directions("latlong", 512, 1024).astype(np.float64)
+    env = EnvMap("latlong", np.repeat(stripes(d)[..., None], 3, -1))
+    out = resample(env, "cube", 8)
+    g = (np.arange(64) + 0.5) / 64
+    want = np.zeros((6, 8, 8))
+    for f in range(6):
+        for y in range(8):
+            for x in range(8):
+                uu, vv = np.meshgrid((x + g) / 8, (y + g) / 8)
+                dd = ref.cube_to_dir(np.full(uu.shape, f), uu, vv)
+                w = ref.cube_density(f, uu, vv)
+                want[f, y, x] = (w * stripes(dd)).sum() / w.sum()
+    err = np.abs(out.data[..., 0] - want)
+    # the source itself is a 1024-wide raster of the stripes (edges blurred over ~1 texel) and the
+    # resampler's tent reads blur them once more: ~2 source texels of 45 per stripe -> few %
+    assert err.max() < 0.06, err.max()
+
+
+def test_upscale_is_smooth():
+    """32 lat-long -> 256 cube: bilinear interpolation, no blocks: neighbour steps stay below
+    the source's own texel-to-texel steps divided by the magnification."""
+    env = smooth_env(h=16, w=32)
+    out = resample(env, "cube", 128)
+    steps = np.abs(np.diff(out.data, axis=2)).max()
+    src = np.abs(np.diff(env.data, axis=2)).max()
+    # magnification: source texel 11.25 deg, destination texel ~0.7 deg -> ~16x
+    assert steps < src / 4, (steps, src)
+
+
+@pytest.mark.parametrize("to", ["cube", "octahedral", "paraboloid", "latlong"])
+def test_seams_are_continuous(to, sky):
+    """Across every face edge the step between neighbouring texels is no larger than the
+    interior steps nearby (measured through direction lookups straddling the edges)."""
+    env = smooth_env(h=256, w=512)
+    out = resample(env, to, SIZES[to])
+    # sample pairs of directions 0.2 texel apart all over the sphere; steps across seams must not
+    # exceed the worst interior step by more than 2x
+    rng = np.random.default_rng(5)
+    dd = rng.normal(size=(20000, 3))
+    dd /= np.linalg.norm(dd, axis=1, keepdims=True)
+    off = np.cross(dd, rng.normal(size=(20000, 3)))
+    off /= np.linalg.norm(off, axis=1, keepdims=True)
+    step = 0.2 * np.sqrt(4 * np.pi / (out.faces * out.width * out.height))
+    a = lookup(out, to, dd)
+    b = lookup(out, to, dd + step * off)
+    jumps = np.abs(a - b).max(axis=1)
+    # the analytic gradient bounds the change over `step` by 1.2 * step (+ float32 rounding)
+    assert jumps.max() < 2 * 1.2 * step + 1e-5, (jumps.max(), step)
+
+
+def test_bit_identical_across_thread_counts(sky, monkeypatch):
+    outs = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("BAKE_THREADS", threads)
+        outs.append(resample(sky, "cube", 48).data.tobytes())
+    assert outs[0] == outs[1] == outs[2]
+
+
+@pytest.mark.data
+def test_cross_and_angular_probe_agree():
+    """The same scene as an HDR Shop cross and as an angular probe: their first and second
+    radiance moments agree without any rotation or mirror (orientation of both readers)."""
+    a = ingest.load(shared("cross/rnl_cross.hdr"))
+    b = ingest.load(shared("angular/rnl_probe.hdr"), from_layout="angular")
+
+    def moments(env):
+        d = directions(env.layout, env.height, env.width).astype(np.float64)
+        w = env.data.astype(np.float64).mean(-1) * env.solid_angles()
+        return np.einsum("fhw,fhwi->i", w, d) / w.sum(), np.einsum("fhw,fhwi,fhwj->ij", w, d, d) / w.sum()
+
+    va, ma = moments(a)
+    vb, mb = moments(b)
+    # the two captures differ by resampling only: moments agree to ~1e-3 (a mirror gives > 0.1)
+    assert np.abs(va - vb).max() < 2e-3 and np.abs(ma - mb).max() < 2e-3, (va, vb)
+
+
+@pytest.mark.data
+@pytest.mark.parametrize("name", ["latlong/pedestrian_overpass_1k.hdr", "latlong/venice_sunset_1k.hdr"])
+def test_real_panorama_round_trip(name):
+    env = ingest.load(shared(name))
+    for to, size in (("cube", 256), ("octahedral", 512)):
+        mid = resample(env, to, size)
+        rel = np.abs(mid.mean_radiance() / env.mean_radiance() - 1).max()
+        assert rel < 2e-3, (to, rel)  # measured <= 1e-3 (see README "Resampling"), sun panorama
+        back = resample(mid, "latlong", 1024)
+        # RMSE of the round trip on tone-mapped luminance L/(1+L), relative: two filters of about
+        # one texel each blur sharp detail; measured 8-9% on the overpass (dense structure) and
+        # 2-3% on smooth skies, so 15% catches a broken resampler (a shifted or mirrored map
+        # gives > 40%) without pinning today's figure.
+        w = env.solid_angles()
+        a, b = env.data[..., 1] / (1 + env.data[..., 1]), back.data[..., 1] / (1 + back.data[..., 1])
+        rmse = np.sqrt((w * (a - b) ** 2).sum() / (w * a**2).sum())
+        assert rmse < 0.15, (to, rmse)

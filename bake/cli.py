@@ -6,6 +6,7 @@ handler turns the project's own errors into a single `error: ...` line and exit 
 """
 
 import importlib
+import logging
 import pkgutil
 import sys
 
@@ -46,7 +47,22 @@ def cli():
     """
 
 
+class _EchoHandler(logging.Handler):
+    """Log records as `warning: ...` lines on stderr (lossy fixes, skipped work)."""
+
+    def emit(self, record):
+        click.echo(f"{record.levelname.lower()}: {record.getMessage()}", err=True)
+
+
+def _setup_logging():
+    log = logging.getLogger("bake")
+    if not any(isinstance(h, _EchoHandler) for h in log.handlers):
+        log.addHandler(_EchoHandler(level=logging.INFO))
+    log.setLevel(logging.WARNING)
+
+
 def main(argv=None):
+    _setup_logging()
     try:
         cli.main(args=argv, prog_name="bake", standalone_mode=False)
     except BakeError as exc:

@@ -9,6 +9,11 @@ from pathlib import Path
 from bake.errors import BakeError
 
 
+def check_writable(path):
+    """Fail early, before any work, when `path` cannot be written (missing or read-only folder)."""
+    _check_dir(Path(str(path).replace("{face}", "x").replace("{level}", "0")))
+
+
 def _check_dir(path: Path):
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():

@@ -31,12 +31,12 @@ def default_size(env, to):
 @click.option("--to", "to", type=click.Choice(TARGETS), required=True, help="Destination layout or cube packing.")
 @click.option("--size", type=click.IntRange(min=1), default=None,
               help="Face width (lat-long: full width). Default keeps the source's texel density.")
-@click.option("--supersample", type=click.IntRange(1, 8), default=2, show_default=True,
-              help="Sub-samples per destination texel side (each trilinear at its own footprint).")
+@click.option("--density", type=click.FloatRange(1.0, 16.0), default=2.0, show_default=True,
+              help="Sub-samples per source texel side inside each destination texel's footprint.")
 @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops, for PNG/JPEG previews only.")
 @click.option("--json", "as_json", is_flag=True, help="Print what was done as JSON.")
 @input_options
-def command(src, out, to, size, supersample, exposure, as_json, from_layout, nonfinite, colorspace, working_space):
+def command(src, out, to, size, density, exposure, as_json, from_layout, nonfinite, colorspace, working_space):
     """Convert IN to another layout, filtered by each destination texel's footprint.
 
     OUT's extension picks the format (EXR, HDR, PFM, TIFF; PNG/JPEG as tone-mapped previews).
@@ -45,12 +45,15 @@ def command(src, out, to, size, supersample, exposure, as_json, from_layout, non
     from bake.resample import resample
     from bake.writers.envmap import write_envmap
 
+    from bake.fileio import check_writable
+
+    check_writable(out)
     t0 = time.perf_counter()
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
     layout = "cube" if to in ("hcross", "vcross", "hstrip", "vstrip", "faces") else to
     size = size or default_size(env, to)
-    result = resample(env, layout, size, ss=supersample)
+    result = resample(env, layout, size, density=density)
     t2 = time.perf_counter()
     files = write_envmap(out, result, packing=to if layout == "cube" and to != "cube" else None, exposure=exposure)
     t3 = time.perf_counter()

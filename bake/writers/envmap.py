@@ -25,8 +25,6 @@ def write_envmap(path, env: EnvMap, packing=None, exposure=0.0):
     Returns the list of files written."""
     path = str(path)
     attrs = {"bake:layout": env.layout}
-    if env.layout == "latlong" and path.lower().endswith(".exr"):
-        attrs["envmap"] = "latlong"
     if env.layout == "cube":
         packing = packing or ("faces" if "{face}" in path else "hcross")
         if packing == "faces":

@@ -1,4 +1,5 @@
-"""BRDF-table benchmark: DFG time and error per sample count, printed as a table.
+"""BRDF-table benchmark: DFG time and error per evaluation budget (samples = integrand evaluations
+per texel; product Gauss-Legendre with `nodes` per axis, kernels/dfg.py), printed as a table.
 
     /work/venv/bin/python bench/bench_brdf.py [--size 128] [--rows 17]
 
@@ -27,7 +28,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=int, default=dfg.DEFAULT_SIZE)
     ap.add_argument("--rows", type=int, default=17)
-    ap.add_argument("--samples", type=int, nargs="*", default=[1024, 4096, 16384])
+    ap.add_argument("--samples", type=int, nargs="*", default=[192, 432, 768, 1200])
     args = ap.parse_args()
     n = args.size
     axis = dfg.texel_centres(n)
@@ -37,7 +38,7 @@ def main():
     t_ref = time.perf_counter() - t0
     dfg.dfg_values(axis[:2], axis[:2], 64)  # compile / load the kernels outside the timings
     print(f"DFG {n}x{n}: reference quadrature on {rows.size} rows took {t_ref:.1f} s\n")
-    print(f"{'samples':>8} {'time s':>8} {'max|dA|':>10} {'max|dB|':>10} {'max|dC|/max(C,1)':>17} {'A/bar':>6} {'B/bar':>6}")
+    print(f"{'samples':>8} {'nodes':>6} {'time s':>8} {'max|dA|':>10} {'max|dB|':>10} {'max|dC|/max(C,1)':>17} {'A/bar':>6} {'B/bar':>6}")
     for s in args.samples:
         t0 = time.perf_counter()
         A, B, C = dfg.dfg_values(axis, axis, s)
@@ -45,7 +46,7 @@ def main():
         ea = np.abs(A[rows] - ref[0]).max()
         eb = np.abs(B[rows] - ref[1]).max()
         ec = (np.abs(C[rows] - ref[2]) / np.maximum(ref[2], 1.0)).max()
-        print(f"{s:>8} {dt:>8.2f} {ea:>10.2e} {eb:>10.2e} {ec:>17.2e} {ea / BAR:>6.2f} {eb / BAR:>6.2f}")
+        print(f"{s:>8} {dfg.nodes_per_axis(s):>6} {dt:>8.2f} {ea:>10.2e} {eb:>10.2e} {ec:>17.2e} {ea / BAR:>6.2f} {eb / BAR:>6.2f}")
     print(f"\nA + B max over the reference rows: {(ref[0] + ref[1]).max():.9f};  C max: {ref[2].max():.3f}")
     print("LTC: not implemented yet (see docs/brdf-tables.md)")
 

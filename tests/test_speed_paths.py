@@ -83,3 +83,29 @@ def test_latlong_extreme_range_finite():
     data[0, 3, 5] = 3e38
     L = I.sh_project(EnvMap("latlong", data), 4)
     assert np.isfinite(L).all()
+
+
+# ----------------------------------------------------------------------- DFG quadrature (kernels/dfg.py)
+def test_dfg_error_falls_with_nodes():
+    """Product Gauss-Legendre: more nodes, smaller error (geometric, not 1/N) against the float64
+    reference at grazing and smooth texels; n = 16 (the default) already inside the 1e-4 bar."""
+    from bake.products import dfg
+    from tests.reference.brdf_ref import dfg_reference
+
+    nov = np.array([0.5 / 128, 0.03, 0.4, 0.99])
+    r = np.array([0.5 / 128, 0.1, 0.5, 0.95])
+    A, B, C = dfg_reference(nov[None, :], r[:, None])
+    errs = []
+    for samples in (3 * 8 * 8, 3 * 16 * 16, 3 * 24 * 24):
+        a, b, c = dfg.dfg_values(nov, r, samples)
+        errs.append(max(np.abs(a - A).max(), np.abs(b - B).max(), (np.abs(c - C) / np.maximum(C, 1.0)).max()))
+    assert errs[2] < errs[0] and errs[1] <= 1e-4, errs
+
+
+def test_dfg_uniform_white_furnace_limits():
+    """n.v = 0: G2/G1 = 1 wherever l is above the horizon, which is every visible normal, so
+    A + B = 1 exactly for any roughness (the quadrature's weights must sum to the cap measure)."""
+    from bake.products import dfg
+
+    A, B, _ = dfg.dfg_values(np.array([0.0]), np.linspace(0.05, 1.0, 9), 768, cloth=False)
+    assert np.abs(A + B - 1.0).max() < 2e-6, A + B

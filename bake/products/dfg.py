@@ -23,6 +23,7 @@ low roughness C exceeds 1 (the lobe sits on the horizon, where V ~ 1 / (4 (n.l +
 That is the integral of the model, stored as is; an integer container that cannot hold it refuses.
 """
 
+import math
 import time
 
 import numpy as np
@@ -38,11 +39,16 @@ CHANNELS = {
     "all": ("B", "A+B", "C"),
 }
 DEFAULT_SIZE = 128
-# Hammersley points per texel. Measured against the float64 quadrature of tests/reference/brdf_ref.py
-# on 17 full rows of the 128^2 table (bench/bench_brdf.py): max |error| of A, B 1.1e-4, 9e-5 at
-# 16384; 3.2e-4 at 4096. The error decays roughly as 1/S, so 4x fewer samples cost ~4x the error.
-DEFAULT_SAMPLES = 16384
+# Integrand evaluations per texel: the kernels use product Gauss-Legendre rules with n = round(sqrt(
+# samples / 3)) nodes per axis (GGX: 3 pieces x n x n, cloth: 2 pieces x n x n; kernels/dfg.py).
+# Measured against the float64 quadrature of tests/reference/brdf_ref.py on 16 full rows of the 128^2
+# table (bench/bench_brdf.py): n = 16 (768): max |error| of A, B 2.4e-5, 8e-6, cloth 7e-6 of max(C, 1);
+# n = 12: 5.9e-5; the error falls geometrically with n (the old Hammersley estimator needed 16384
+# points for 1e-4 and fell only as 1/S).
+DEFAULT_SAMPLES = 768
 MAX_SIZE = 4096
+MAX_NODES = 128  # per axis: 3 * 128^2 evaluations per texel is far past convergence
+MAX_SAMPLES = 3 * MAX_NODES * MAX_NODES
 
 
 def texel_centres(n):
@@ -50,51 +56,45 @@ def texel_centres(n):
     return (np.arange(n, dtype=np.float64) + 0.5) / n
 
 
-def charlie_sampling_table(alpha, samples, u0):
-    """cos^2(theta_h) of the half vectors h ~ D_charlie(h) / Z, per alpha row and sample, and Z.
+def nodes_per_axis(samples):
+    """Gauss-Legendre nodes per axis for an evaluation budget `samples` per texel."""
+    return min(MAX_NODES, max(2, int(round(math.sqrt(int(samples) / 3.0)))))
 
-    With t = cos(theta_h) and k = 1 / (2 alpha), D ~ (1 - t^2)^k per steradian; substituting
-    w = t^2 gives the CDF F(t) = I_{t^2}(1/2, k + 1) (regularised incomplete beta), so
-    t^2 = I^-1(1/2, k + 1; u0), and Z = int D d(omega) = (2 + 1/alpha) B(1/2, k + 1) / 2.
-    """
-    from scipy.special import betaincinv, gammaln
 
-    a = np.asarray(alpha, dtype=np.float64)[:, None]
-    k = 0.5 / a
-    cos2 = betaincinv(0.5, k + 1.0, np.asarray(u0, dtype=np.float64)[None, :])
-    log_beta = gammaln(0.5) + gammaln(k + 1.0) - gammaln(k + 1.5)
-    z = (2.0 + 1.0 / a) * 0.5 * np.exp(log_beta)
-    return cos2.astype(np.float32), z[:, 0].astype(np.float32)
+def quadrature_nodes(n):
+    """(zn, pn) float32 (n, 2) tables of the kernels' rules on [0, 1]:
+    zn = (s(t_i), s'(t_i) w_i) with the smoothstep s(t) = t^2 (3 - 2 t), which removes the
+    square-root kinks at both ends of each piece; pn = (t_i, w_i) plain Gauss-Legendre."""
+    from numpy.polynomial.legendre import leggauss
+
+    x, w = leggauss(n)
+    t, w = 0.5 * (x + 1.0), 0.5 * w
+    zn = np.stack([t * t * (3.0 - 2.0 * t), 6.0 * t * (1.0 - t) * w], axis=-1)
+    pn = np.stack([t, w], axis=-1)
+    return zn.astype(np.float32), pn.astype(np.float32)
 
 
 def dfg_values(nov, roughness, samples=DEFAULT_SAMPLES, ggx=True, cloth=True):
     """(A, B, C) float32 arrays of shape (len(roughness), len(nov)) at arbitrary nodes.
 
     Used by the tables below and by the LTC product (magnitude / Fresnel at its own nodes).
-    Channels not asked for are left at 0.
+    `samples`: integrand evaluations per texel (see DEFAULT_SAMPLES). Channels not asked for are 0.
     """
     from bake import runtime
     from bake.kernels import dfg as kdfg
 
     wp = runtime.warp()
-    samples = int(samples)
     nov = np.asarray(nov, dtype=np.float32).ravel()
     roughness = np.asarray(roughness, dtype=np.float64).ravel()
     alpha = np.maximum(np.asarray(roughness_to_alpha(roughness), dtype=np.float64).ravel(), float(kdfg.ALPHA_MIN))
-    points = wp.zeros(samples, dtype=wp.vec4, device="cpu")
-    runtime.launch_split(kdfg.sample_points, samples, [samples, points])
-    if cloth:
-        cos2, z = charlie_sampling_table(alpha, samples, points.numpy()[:, 0])
-    else:
-        cos2, z = np.zeros((alpha.size, 1), np.float32), np.zeros(alpha.size, np.float32)
+    zn, pn = quadrature_nodes(nodes_per_axis(samples))
     n = nov.size * alpha.size
     out = wp.zeros((n, 3), dtype=float, device="cpu")
     inputs = [
         wp.array(nov, dtype=float, device="cpu"),
         wp.array(alpha.astype(np.float32), dtype=float, device="cpu"),
-        points,
-        wp.array(cos2, dtype=float, device="cpu"),
-        wp.array(z, dtype=float, device="cpu"),
+        wp.array(zn, dtype=wp.vec2, device="cpu"),
+        wp.array(pn, dtype=wp.vec2, device="cpu"),
         int(bool(ggx)),
         int(bool(cloth)),
         out,
@@ -109,8 +109,8 @@ def validate(size, samples, kind):
         raise ConfigError("--kind", f"unknown kind {kind!r} (expected one of {', '.join(KINDS)})")
     if not 2 <= int(size) <= MAX_SIZE:
         raise ConfigError("--size", f"{size} is out of range (expected 2 .. {MAX_SIZE})")
-    if not 16 <= int(samples) <= 1 << 24:
-        raise ConfigError("--samples", f"{samples} is out of range (expected 16 .. {1 << 24})")
+    if not 12 <= int(samples) <= MAX_SAMPLES:
+        raise ConfigError("--samples", f"{samples} is out of range (expected 12 .. {MAX_SAMPLES} evaluations per texel)")
 
 
 def build(size=DEFAULT_SIZE, samples=DEFAULT_SAMPLES, kind="all"):
@@ -129,6 +129,7 @@ def build(size=DEFAULT_SIZE, samples=DEFAULT_SAMPLES, kind="all"):
         "kind": kind,
         "size": int(size),
         "samples": int(samples),
+        "quadrature": f"product Gauss-Legendre, {nodes_per_axis(samples)} nodes per axis (kernels/dfg.py)",
         "channels": list(CHANNELS[kind]),
         "seconds": round(seconds, 3),
         "conventions": CONVENTIONS,

@@ -269,7 +269,7 @@ def test_cli(tmp_path):
     hdr = tmp_path / "irr.h"
     res = CliRunner().invoke(command, [str(src), str(hdr), "--basis", "sh2,sg12,hbasis6"])
     assert res.exit_code == 0, res.output
-    assert "bake_irradiance_sh2_shader[9][3]" in hdr.read_text()
+    assert "static const float BAKE_IRRADIANCE_SH2_SHADER[9 * 3]" in hdr.read_text()  # bake.writers.tables layout
     res = CliRunner().invoke(command, [str(src), str(tmp_path / "irr.exr"), "--basis", "octahedral", "--size", "8"])
     assert res.exit_code == 0, res.output
     res = CliRunner().invoke(command, [str(src), str(tmp_path / "irr.exr"), "--basis", "sh2"])

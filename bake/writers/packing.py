@@ -111,8 +111,9 @@ def apply_range_policy(x, fmt, *, overrange="error", where=None):
         parts.append(f"{n_lo} values below {'0 (unsigned format)' if fmt.lo[0] == 0 else f'the minimum {fmt.lo[0]:g}'}")
     what = " and ".join(parts)
     if overrange == "error":
+        wider = ", or choose rgba32f" if fmt.name in FORMATS and fmt.name != "rgba32f" else ""
         raise FormatError(where, f"{what} in {fmt.name} (expected values in range; pass overrange='clamp' "
-                                 f"(--overrange clamp) to clamp them, or choose rgba32f)")
+                                 f"(--overrange clamp) to clamp them{wider})")
     log.warning("%s: clamped %s to fit %s", where or fmt.name, what, fmt.name)
     return np.clip(x, lo, hi)
 

@@ -126,10 +126,13 @@ def target_table_markdown():
 
 
 def write_for_target(path, target, specular_levels, *, irradiance_sh=None, roughness=None, sh_convention="radiance",
-                     overrange="error", **extra):
+                     overrange="error", fmt=None, supercompress=None, dds_header=None, metadata=None, **extra):
     """Write a specular chain (+ SH) the way `target` expects. `irradiance_sh` is (9, 3) in
     `sh_convention` ("radiance": the project's basis, converted here where the target needs it);
-    `roughness` is the per-mip perceptual roughness the chain was built with. Returns the paths."""
+    `roughness` is the per-mip perceptual roughness the chain was built with. `fmt`,
+    `supercompress`, `dds_header` override the profile's texture choices; `metadata` adds keys
+    (KTX2 key/value data, the .json beside a generic-dds file). `extra` goes to write_gltf_ibl
+    (intensity, rotation, name, extras). Returns the paths."""
     t = get_target(target) if isinstance(target, str) else target
     path = Path(path)
     sh = None if irradiance_sh is None else np.asarray(irradiance_sh, dtype=np.float64)
@@ -142,20 +145,25 @@ def write_for_target(path, target, specular_levels, *, irradiance_sh=None, rough
             sh = radiance_sh_to_irradiance(sh, condon_shortley=False)
         elif sh_convention != "ext-irradiance":
             raise ConfigError("sh_convention", f"cannot convert {sh_convention!r} for glTF (expected radiance or ext-irradiance)")
+        if fmt not in (None, t.fmt) or supercompress or dds_header:
+            raise ConfigError("--target gltf", f"glTF images are {t.fmt} (no --format, --zstd or --dds-header)")
         return write_gltf_ibl(path, specular_levels, sh, overrange=overrange, **extra)
+    if extra:
+        raise ConfigError(f"--target {t.name}", f"{', '.join(sorted(extra))} only apply to glTF output")
     if sh is not None and t.sh_convention == "filament":
         if sh_convention != "radiance":
             raise ConfigError("sh_convention", f"cannot convert {sh_convention!r} for Filament (expected radiance)")
         sh, sh_convention = filament_sh(sh), "filament"
     from bake.writers.texture import write_texture
 
-    md = {"bake.roughness_mapping": t.roughness_mapping, "bake.target": t.name}
+    md = {**(metadata or {}), "bake.roughness_mapping": t.roughness_mapping, "bake.target": t.name}
     if roughness is not None:
         md["bake.roughness"] = [float(r) for r in roughness]
     if sh is not None and t.sh_convention != "none":
         md["bake.sh"] = {"convention": sh_convention, "coefficients": sh.tolist()}
-    opts = {"dds_header": t.dds_header} if path.suffix.lower() == ".dds" else {}
-    paths = write_texture(path, specular_levels, kind="cube", fmt=t.fmt, metadata=md, overrange=overrange, **opts)
+    opts = {"dds_header": dds_header or t.dds_header} if path.suffix.lower() == ".dds" else {}
+    paths = write_texture(path, specular_levels, kind="cube", fmt=fmt or t.fmt, metadata=md, overrange=overrange,
+                          supercompress=supercompress, **opts)
     if path.suffix.lower() == ".dds":
         from bake.writers.texture import write_output
 

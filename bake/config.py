@@ -228,7 +228,15 @@ def check(cfg: Config):
     w = cfg.path
     for sname, s in cfg.sources.items():
         spec = s["input"]
-        if not spec.startswith("procedural:"):
+        if spec.startswith("procedural:"):
+            from bake import procedural
+            from bake.errors import BakeError
+
+            try:
+                procedural.make(spec, size=8)  # parses the name and parameters (tiny unless size= is given)
+            except BakeError as exc:
+                raise ConfigError(w, f"sources.{sname}.input: {exc.what}") from None
+        else:
             p = Path(source_path(cfg, spec))
             if "{face}" in spec:
                 if not p.parent.is_dir():

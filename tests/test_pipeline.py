@@ -401,3 +401,17 @@ def test_run_json_log_lines(tmp_path):
     quiet = subprocess.run([*BAKE, "run", str(cfg), "-q", "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "cache")],
                            capture_output=True, text=True)
     assert quiet.returncode == 0 and quiet.stderr == "" and quiet.stdout == ""
+
+
+def test_ltc_missing_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "bake.products.ltc", None)  # import fails as if the file were absent
+    d = tiny(products={"ltc": {"type": "ltc", "size": 8, "output": "ltc.json"}}, outputs={})
+    with pytest.raises(ConfigError, match=r"products\.ltc: LTC tables are not available in this build"):
+        load(tmp_path, d)
+
+
+def test_bad_procedural_source_fails_before_any_work(tmp_path):
+    d = tiny()
+    d["sources"]["sky"]["input"] = "procedural:sky:turbidity=3"
+    with pytest.raises(ConfigError, match=r"sources\.sky\.input: unknown parameter"):
+        load(tmp_path, d)

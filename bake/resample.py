@@ -10,7 +10,7 @@ from bake.errors import BakeError
 # Sub-samples per source texel side (spacing 1/DENSITY of a source texel), and the most
 # sub-samples per destination texel side before coarser mip levels take over.
 DENSITY = 2.0
-N_MAX = 1024
+N_MAX = 16
 # Destination texels holding more than this share of the total power are resampled again at
 # REFINE_DENSITY sub-samples per source texel side (up to REFINE_N_MAX per destination side).
 REFINE_SHARE = 1.0e-4

@@ -81,7 +81,10 @@ def make_resample(src: str, dst: str):
                         g01 = j00 * j01 + j10 * j11
                         g11 = j01 * j01 + j11 * j11
                         big = 0.5 * (g00 + g11) + wp.sqrt(0.25 * (g00 - g11) * (g00 - g11) + g01 * g01)
-                        stretch = wp.max(stretch, wp.sqrt(big))
+                        # An isotropic n x n grid that resolves the major axis costs (major /
+                        # minor) times the area's count: allow at most 4x, and let the mip level
+                        # (a coarser read) absorb anisotropy beyond that.
+                        stretch = wp.clamp(wp.sqrt(big), stretch, 2.0 * stretch)
                 n = wp.clamp(int(wp.ceil(density * stretch)), 1, n_max)
             else:
                 n = wp.clamp(int(density) * 2, 1, n_max)  # centre outside a disk: find the covered part

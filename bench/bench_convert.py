@@ -1,0 +1,130 @@
+"""Benchmark: 2048x1024 lat-long -> 512 cube and back, bake vs py360convert (bilinear), in one run.
+
+Both are measured against a heavily supersampled reference: an analytic environment (sky
+gradient, a 20x20 checker and a 1-degree sun) averaged over each destination texel's own
+footprint with 8x8 points. py360convert places its cube samples on a grid that includes the face
+edges (linspace(-0.5, 0.5, w)); its reference uses that grid and spacing, so each method is held
+to its own texel definition. Times are the best of 3 warm runs; bake uses all cores
+($BAKE_THREADS), py360convert is single-threaded numpy/scipy.
+"""
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bake.envmap import EnvMap  # noqa: E402
+from bake.resample import resample  # noqa: E402
+from tests.reference import layouts_ref as ref  # noqa: E402
+
+SUN = np.array([0.3, 0.6, -0.74])
+SUN /= np.linalg.norm(SUN)
+
+
+def f(d):
+    """The analytic environment, radiance per direction (..., 3)."""
+    theta = np.arccos(np.clip(d[..., 1], -1, 1))
+    phi = np.arctan2(d[..., 0], -d[..., 2])
+    base = 0.5 + 0.5 * np.maximum(d[..., 1], 0)
+    checker = 0.4 * ((np.sin(20 * phi) * np.sin(20 * theta)) > 0)
+    sun = 1000.0 * (d @ SUN > np.cos(np.radians(1.0)))
+    v = base + checker + sun
+    return np.stack([v, 0.9 * v, 0.8 * v], -1)
+
+
+def box_mean(dir_of, n_texels_shape, offsets):
+    """Mean of f over each texel: dir_of(sub-sample offsets) -> directions."""
+    acc = np.zeros(n_texels_shape + (3,))
+    for oy in offsets:
+        for ox in offsets:
+            acc += f(dir_of(ox, oy))
+    return acc / len(offsets) ** 2
+
+
+def latlong_source(w=2048, h=1024):
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    off = (np.arange(4) + 0.5) / 4
+    return box_mean(lambda ox, oy: ref.latlong_to_dir(0, (xs + ox) / w, (ys + oy) / h), (h, w), off)
+
+
+def bake_cube_reference(n):
+    ys, xs = np.mgrid[0:n, 0:n].astype(np.float64)
+    off = (np.arange(8) + 0.5) / 8
+    return np.stack([box_mean(lambda ox, oy: ref.cube_to_dir(f_, (xs + ox) / n, (ys + oy) / n), (n, n), off) for f_ in range(6)])
+
+
+def py360_cube_reference(n):
+    """py360convert's cube texels: xyz on linspace(-0.5, 0.5, n); its equirect has z = -ours."""
+    import py360convert
+
+    xyz = py360convert.utils.xyzcube(n).astype(np.float64)  # (n, 6n, 3), faces F R B L U D
+    step = 1.0 / (n - 1)
+    off = (np.arange(8) + 0.5) / 8 - 0.5
+    # offset each sample within its face plane: the two axes that vary on that face
+    acc = np.zeros(xyz.shape)
+    for k in range(6):
+        sl = slice(k * n, (k + 1) * n)
+        p = xyz[:, sl]
+        varying = [a for a in range(3) if np.ptp(p[..., a]) > 0]
+        for oy in off:
+            for ox in off:
+                q = p.copy()
+                q[..., varying[0]] += ox * step
+                q[..., varying[1]] += oy * step
+                d = q / np.linalg.norm(q, axis=-1, keepdims=True)
+                acc[:, sl] += f(d * np.array([1, 1, -1]))
+    return acc / len(off) ** 2
+
+
+def rel_rmse(a, b):
+    return float(np.sqrt(((a - b) ** 2).mean() / (b**2).mean()))
+
+
+def best_of(fn, runs=3):
+    out, best = None, np.inf
+    for _ in range(runs):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def main():
+    import py360convert
+
+    print("building the analytic source and references ...", flush=True)
+    src = latlong_source()
+    env = EnvMap("latlong", src[None].astype(np.float32))
+    ref_bake = bake_cube_reference(512)
+    ref_py = py360_cube_reference(512)
+
+    resample(env, "cube", 64)  # warm the kernel cache
+    cube_b, t_b = best_of(lambda: resample(env, "cube", 512))
+    cube_p, t_p = best_of(lambda: py360convert.e2c(src.astype(np.float32), face_w=512, mode="bilinear", cube_format="horizon"))
+    err_b = rel_rmse(cube_b.data, ref_bake)
+    err_p = rel_rmse(cube_p, ref_py)
+
+    back_b, tb_b = best_of(lambda: resample(cube_b, "latlong", 2048))
+    back_p, tb_p = best_of(lambda: py360convert.c2e(cube_p, h=1024, w=2048, mode="bilinear", cube_format="horizon"))
+    # both returned lat-longs use the same raster as the source (their u runs the same way)
+    eb_b = rel_rmse(back_b.data[0], src)
+    eb_p = rel_rmse(back_p, src)
+
+    rows = [
+        ("2048x1024 -> 512 cube", t_b, t_p, err_b, err_p),
+        ("512 cube -> 2048x1024", tb_b, tb_p, eb_b, eb_p),
+    ]
+    print()
+    print(f"| conversion | bake s | py360convert s | speed-up | bake rel. RMSE | py360convert rel. RMSE | error ratio |")
+    print(f"|---|---:|---:|---:|---:|---:|---:|")
+    for name, tb, tp, eb, ep in rows:
+        print(f"| {name} | {tb:.3f} | {tp:.3f} | {tp / tb:.1f}x | {eb:.4f} | {ep:.4f} | {ep / eb:.2f}x |")
+    mean_in = env.mean_radiance()
+    print(f"\nmean radiance change through bake's cube: {np.abs(cube_b.mean_radiance() / mean_in - 1).max():.2e}")
+
+
+if __name__ == "__main__":
+    main()

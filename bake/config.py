@@ -330,8 +330,10 @@ def _product_check(where, key, fn):
 
 
 def ltc_available():
+    import importlib
+
     try:
-        from bake.products import ltc
+        ltc = importlib.import_module("bake.products.ltc")
     except ImportError:
         return False
     return callable(getattr(ltc, "build", None))

@@ -11,10 +11,12 @@ from bake.errors import BakeError
 # sub-samples per destination texel side before coarser mip levels take over.
 DENSITY = 2.0
 N_MAX = 16
-# Destination texels holding more than this share of the total power are resampled again at
+# Destination texels holding more than REFINE_SHARE of the total power and REFINE_CONTRAST times
+# the mean texel's are resampled again at
 # REFINE_DENSITY sub-samples per source texel side (up to REFINE_N_MAX per destination side).
 REFINE_SHARE = 1.0e-4
-REFINE_BUDGET = 8.0e6
+REFINE_CONTRAST = 8.0
+REFINE_BUDGET = 4.0e6
 REFINE_DENSITY = 8.0
 REFINE_N_MAX = 4096
 
@@ -39,7 +41,8 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
     if refine and density < REFINE_DENSITY:
         omega = lay.texel_solid_angle(h, w).reshape(-1)
         power = omega * np.abs(out.numpy()).sum(axis=1)
-        hot = np.nonzero(power > REFINE_SHARE * power.sum())[0].astype(np.int32)
+        # hot: a large share of the total, and well above the average texel (a sun, not a sky)
+        hot = np.nonzero(power > max(REFINE_SHARE * power.sum(), REFINE_CONTRAST * power.mean()))[0].astype(np.int32)
         if hot.size:
             # The refinement costs about (density^2 x source texels under the hot texels): keep
             # it within REFINE_BUDGET sub-samples by lowering its density if need be.

@@ -426,3 +426,16 @@ def test_specular_outputs_pass_validators(capsys, out_dir, ext, kind, flags, req
     assert rc == 0 and not failed, f"{out.name}: rc={rc} failed={failed}\n{log[-3000:]}"
     missing = [t for t in required if results.get(t) != "PASS"]
     assert not missing, f"{out.name}: expected PASS from {missing}, got {results}\n{log[-3000:]}"
+
+
+def test_real_entry_point_prints_one_error_line(tmp_path, env_file):
+    """The same through `python -m bake` in a fresh process: no traceback reaches the terminal."""
+    import sys
+
+    data = env_file.read_bytes()
+    (tmp_path / "trunc.exr").write_bytes(data[: len(data) // 3])
+    r = subprocess.run([sys.executable, "-m", "bake", "specular", str(tmp_path / "trunc.exr"), str(tmp_path / "o.glb"),
+                        "--size", "16"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.strip().count("\n") == 0 and r.stderr.startswith("error: "), r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trunc.exr"]

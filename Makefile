@@ -19,7 +19,8 @@ demo: install
 	$(BAKE) convert procedural:sky $(OUT)/sky_cross.exr --to hcross --size 256
 	$(BAKE) specular procedural:sky $(OUT)/sky_specular.exr --size 128
 	$(BAKE) irradiance procedural:sky $(OUT)/sky_irradiance.json --basis sh2,ambient_cube,hl2
-	$(BAKE) dfg $(OUT)/dfg.exr --size 64 --samples 4096
+	$(BAKE) dfg $(OUT)/dfg.exr --size 64
+	$(BAKE) run configs/default.toml
 
 test: install
 	$(PY) -m pytest -q tests

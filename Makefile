@@ -3,7 +3,7 @@ PY ?= .venv/bin/python
 BAKE ?= .venv/bin/bake
 OUT ?= out
 
-.PHONY: install demo test bench bench-convert bench-specular bench-irradiance bench-brdf examples lint clean
+.PHONY: install demo test bench bench-convert bench-specular bench-irradiance bench-brdf bench-ltc examples lint clean
 
 install: .venv/installed
 .venv/installed: pyproject.toml
@@ -25,7 +25,7 @@ demo: install
 test: install
 	$(PY) -m pytest -q tests
 
-bench: bench-convert bench-specular bench-irradiance bench-brdf
+bench: bench-convert bench-specular bench-irradiance bench-brdf bench-ltc
 
 bench-convert: install
 	$(PY) bench/bench_convert.py
@@ -35,6 +35,8 @@ bench-irradiance: install
 	$(PY) bench/bench_irradiance.py
 bench-brdf: install
 	$(PY) bench/bench_brdf.py
+bench-ltc: install
+	$(PY) bench/bench_ltc.py
 
 examples: install
 	$(MAKE) -C examples BAKE=$(abspath $(BAKE))

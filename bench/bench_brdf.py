@@ -6,7 +6,7 @@ per texel; product Gauss-Legendre with `nodes` per axis, kernels/dfg.py), printe
 Error = max |kernel - float64 quadrature| (tests/reference/brdf_ref.py) over `rows` full rows of the
 table (both edges, the grazing rows and an even spread), per channel; the ratio column compares
 each error with the issue's 1e-4 bar. Time is the whole table (all kinds, 2 threads by default).
-The LTC part (fit time, polygon errors vs the published table) is not implemented yet.
+The LTC part (fit time, polygon errors vs the published table) is bench/bench_ltc.py.
 """
 
 import argparse
@@ -48,7 +48,7 @@ def main():
         ec = (np.abs(C[rows] - ref[2]) / np.maximum(ref[2], 1.0)).max()
         print(f"{s:>8} {dfg.nodes_per_axis(s):>6} {dt:>8.2f} {ea:>10.2e} {eb:>10.2e} {ec:>17.2e} {ea / BAR:>6.2f} {eb / BAR:>6.2f}")
     print(f"\nA + B max over the reference rows: {(ref[0] + ref[1]).max():.9f};  C max: {ref[2].max():.3f}")
-    print("LTC: not implemented yet (see docs/brdf-tables.md)")
+    print("LTC: see bench/bench_ltc.py (make bench-ltc)")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,17 @@
 """Shared fixtures: paths to ../shared/data (tests needing it skip when it is absent)."""
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# Tests import their twins both as `tests.reference...` and as `reference...`: put both roots on
+# the path (tests/ is a package, so pytest itself only adds the project root).
+for _p in (ROOT, ROOT / "tests"):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
 SHARED_DATA = Path(os.environ.get("BAKE_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
 

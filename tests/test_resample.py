@@ -126,9 +126,11 @@ def test_no_aliasing_when_shrinking():
                 w = ref.cube_density(f, uu, vv)
                 want[f, y, x] = (w * stripes(dd)).sum() / w.sum()
     err = np.abs(out.data[..., 0] - want)
-    # the source itself is a 1024-wide raster of the stripes (edges blurred over ~1 texel) and the
-    # resampler's tent reads blur them once more: ~2 source texels of 45 per stripe -> few %
-    assert err.max() < 0.06, err.max()
+    # An 8-cube texel spans ~32 source texels: past 16 sub-samples per side the reads come from
+    # mip level ~2, whose tent widens the texel's box by ~2^2 source texels on each side (~15% of
+    # its area), so where a stripe edge runs along a texel's border its mean can move by up to
+    # that share; point sampling would be off by up to 1.
+    assert err.max() < 0.15, err.max()
 
 
 def test_upscale_is_smooth():

@@ -37,7 +37,7 @@ Two integrators, each one kernel built per layout by a closure (the resample.py 
 
 import warp as wp
 
-from .chain import Chain
+from .chain import Chain, chain_trilinear
 from .layouts import FUNCS, TWO_PI
 
 _cache = {}
@@ -114,44 +114,6 @@ def frame_b(n: wp.vec3):
     return wp.vec3(b, s + n[1] * n[1] * a, -n[1])
 
 
-# ---------------------------------------------------------------------------- chain reads
-# The same maths as kernels/chain.py's chain_bilinear / chain_trilinear (same clamps, same
-# texel-centre convention), with the level's offsets read once and the four taps addressed from
-# one base index: the sampling loop runs ~2x faster.
-@wp.func
-def level_bilinear(ch: Chain, level: int, face: int, u: float, v: float):
-    w = ch.width[level]
-    h = ch.height[level]
-    p = ch.pad
-    lo = -float(p)
-    x = wp.clamp(u * float(w) - 0.5, lo, float(w - 1 + p))
-    y = wp.clamp(v * float(h) - 0.5, lo, float(h - 1 + p))
-    x0 = int(wp.floor(x))
-    y0 = int(wp.floor(y))
-    fx = x - float(x0)
-    fy = y - float(y0)
-    row = w + 2 * p
-    dx = wp.min(x0 + 1, w - 1 + p) - x0
-    dy = (wp.min(y0 + 1, h - 1 + p) - y0) * row
-    base = ch.offset[level] + (face * (h + 2 * p) + y0 + p) * row + x0 + p
-    c00 = ch.data[base]
-    c10 = ch.data[base + dx]
-    c01 = ch.data[base + dy]
-    c11 = ch.data[base + dy + dx]
-    return (c00 * (1.0 - fx) + c10 * fx) * (1.0 - fy) + (c01 * (1.0 - fx) + c11 * fx) * fy
-
-
-@wp.func
-def level_trilinear(ch: Chain, face: int, u: float, v: float, lod: float):
-    lod = wp.clamp(lod, 0.0, float(ch.levels - 1))
-    l0 = int(wp.floor(lod))
-    t = lod - float(l0)
-    c = level_bilinear(ch, l0, face, u, v)
-    if t > 0.0 and l0 + 1 < ch.levels:
-        c = c * (1.0 - t) + level_bilinear(ch, l0 + 1, face, u, v) * t
-    return c
-
-
 # ---------------------------------------------------------------------------- filtered IS
 def make_filtered(lobe: str, layout: str, density_per_sample: bool = True):
     """Filtered-importance-sampling prefilter of one output level, for a chain in `layout`.
@@ -219,7 +181,7 @@ def make_filtered(lobe: str, layout: str, density_per_sample: bool = True):
                 if wp.static(density_per_sample):
                     lod = s[3] - 0.5 * wp.log2(density(sf, fuv[1], fuv[2]))
                 wk = weights[k]
-                acc += wk * level_trilinear(chain, sf, fuv[1], fuv[2], lod)
+                acc += wk * chain_trilinear(chain, sf, fuv[1], fuv[2], lod)
                 wsum += wk
             lights = wp.vec3(0.0)
             for j in range(n_lights):

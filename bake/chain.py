@@ -72,15 +72,3 @@ def build_chain(env: EnvMap, max_levels=None, pad=PAD):
     ch.faces = f
     ch.pad = pad
     return ch
-
-
-def chain_levels(ch):
-    """The chain's levels back as numpy (faces, h, w, 3) arrays without padding (for tests)."""
-    data = ch.data.numpy()
-    out = []
-    for base, w, h in zip(ch.offset.numpy(), ch.width.numpy(), ch.height.numpy()):
-        p = ch.pad
-        n = ch.faces * (h + 2 * p) * (w + 2 * p)
-        lev = data[base : base + n].reshape(ch.faces, h + 2 * p, w + 2 * p, 3)
-        out.append(lev)
-    return out

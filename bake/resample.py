@@ -5,7 +5,6 @@ import numpy as np
 from bake import layouts, runtime
 from bake.chain import build_chain
 from bake.envmap import EnvMap
-from bake.errors import BakeError
 
 # Sub-samples per source texel side (spacing 1/DENSITY of a source texel), and the most
 # sub-samples per destination texel side before coarser mip levels take over.
@@ -27,10 +26,8 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
     from bake.kernels.resample import make_resample
 
     lay = layouts.get(to)
-    if size < 1:
-        raise BakeError("--size", f"size {size} is too small (expected at least 1)")
     h, w = lay.face_shape(size)
-    lay.texel_solid_angle(h, w) if to == "octahedral" else None  # validates the size
+    lay.check_size(h, w, "--size")
     ch = chain if chain is not None else build_chain(env)
     n = lay.faces * h * w
     out = wp.zeros(n, dtype=wp.vec3, device="cpu")

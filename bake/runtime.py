@@ -94,7 +94,8 @@ def launch_split(kernel, n, inputs, threads=None):
         for job in jobs:
             run(job)
         return
-    # Load the module on this thread first so the chunk threads do not race to compile it.
-    run(jobs[0])
+    # Load (compile or read from the cache) the module on this thread first, so the chunk
+    # threads do not race to compile it; then every chunk runs in the pool.
+    wp.load_module(kernel.module, device="cpu")
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        list(pool.map(run, jobs[1:]))
+        list(pool.map(run, jobs))

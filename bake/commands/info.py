@@ -3,7 +3,6 @@
 import json
 
 import click
-import numpy as np
 
 from bake.commands._common import input_options
 
@@ -16,23 +15,11 @@ def command(src, as_json, from_layout, nonfinite, colorspace, working_space):
     """Describe IN: detected layout, size, colour space, min/max/mean radiance, dynamic range,
     and the number of non-finite or negative pixels (counted, never an error here)."""
     from bake import ingest
-    from bake.envmap import EnvMap
 
-    if src.startswith("procedural:"):
-        env = ingest.load(src, working=working_space)
-        bad = 0
-    else:
-        # Read once without the policy so the count is reported rather than fatal.
-        path_is_single = "{face}" not in src and not __import__("pathlib").Path(src).is_dir()
-        if path_is_single:
-            pixels, meta = ingest.read_image(src, colorspace, working_space)
-            bad = int((~np.isfinite(pixels).all(axis=2) | (pixels < 0).any(axis=2)).sum())
-            pixels, _ = ingest.apply_policy(pixels, "zero" if nonfinite == "error" else nonfinite, src) if bad else (pixels, 0)
-            env = ingest._to_envmap(pixels, from_layout, src, meta)
-        else:
-            env = ingest.load(src, from_layout=from_layout, nonfinite=nonfinite, colorspace=colorspace, working=working_space)
-            bad = env.meta.get("nonfinite_fixed", 0)
-    assert isinstance(env, EnvMap)
+    # Non-finite pixels are counted here, never fatal: `error` reads as `zero` (logged).
+    env = ingest.load(src, from_layout=from_layout, nonfinite="zero" if nonfinite == "error" else nonfinite,
+                      colorspace=colorspace, working=working_space)
+    bad = env.meta.get("nonfinite_fixed", 0)
     report = {"input": src, **env.stats(), "nonfinite_or_negative": bad}
     for key in ("file_format", "pixel_type", "channels", "colorspace", "colorspace_assumed", "working_space", "packing", "layout_detected"):
         if key in env.meta:

@@ -25,10 +25,13 @@ class Layout:
     # whether the domain is a disk inside the square (texels outside it hold no radiance)
     disk: bool = False
     description: str = ""
+    even_size: bool = False  # the face width must be even (octahedral: folds on texel edges)
 
     def check_size(self, h, w, where="size"):
         if h < 1 or w < 1:
             raise BakeError(where, f"{self.name} size {w}x{h} is empty (expected at least 1x1)")
+        if self.even_size and w % 2:
+            raise BakeError(where, f"{self.name} maps need an even size, got {w}x{h}")
 
 
 _REGISTRY = {}

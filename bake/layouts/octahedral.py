@@ -37,8 +37,9 @@ def _triangle_solid_angle(a, b, c):
 
 
 def texel_solid_angle(h, w):
-    if h != w or w % 2:
-        raise BakeError("size", f"octahedral maps need an even square size, got {w}x{h}")
+    if h != w:
+        raise BakeError("size", f"octahedral maps are square, got {w}x{h}")
+    LAYOUT.check_size(h, w)
     e = -1.0 + 2.0 * np.arange(w + 1, dtype=np.float64) / w
     X, Z = np.meshgrid(e, e)  # [row (z), col (x)]
     P = octahedron_point(X, Z)
@@ -60,5 +61,6 @@ LAYOUT = register(
         face_shape=lambda size: (size, size),
         texel_solid_angle=texel_solid_angle,
         description="octahedral map, full sphere, square",
+        even_size=True,
     )
 )

@@ -6,7 +6,10 @@ import time
 import click
 
 from bake.commands._common import input_options, load_input
+from bake.layouts.cube import PACKINGS
 from bake.writers.envmap import TARGETS
+
+CUBE_FORMS = (*PACKINGS, "faces")  # --to values that write a cube
 
 
 def default_size(env, to):
@@ -14,8 +17,8 @@ def default_size(env, to):
     import numpy as np
 
     texels = env.faces * env.width * env.height
-    per_face = {"latlong": 0.5, "cube": 6, "paraboloid": 2 * np.pi / 4, "sphere": np.pi / 4, "angular": np.pi / 4, "octahedral": 1}
-    layout = "cube" if to in ("hcross", "vcross", "hstrip", "vstrip", "faces") else to
+    per_face = {"cube": 6, "paraboloid": 2 * np.pi / 4, "sphere": np.pi / 4, "angular": np.pi / 4, "octahedral": 1}
+    layout = "cube" if to in CUBE_FORMS else to
     if layout == "latlong":
         n = int(round(np.sqrt(2 * texels)))
     else:
@@ -51,7 +54,7 @@ def command(src, out, to, size, density, exposure, as_json, from_layout, nonfini
     t0 = time.perf_counter()
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
-    layout = "cube" if to in ("hcross", "vcross", "hstrip", "vstrip", "faces") else to
+    layout = "cube" if to in CUBE_FORMS else to
     size = size or default_size(env, to)
     result = resample(env, layout, size, density=density)
     t2 = time.perf_counter()

@@ -23,7 +23,7 @@ def empty(n, dtype):
     costs ~2.5x less in page faults than warp's own allocation (measured 14 vs 34 ms for 50 MB):
     a conversion writes ~70 MB of fresh chain, corner grid and output."""
     wp = runtime.warp()
-    width = {wp.vec3: 3}.get(dtype, 1)
+    width = {wp.vec3: 3, wp.vec4: 4}.get(dtype, 1)
     np_dtype = np.int32 if dtype == wp.int32 else np.float32
     a = np.empty((n, width) if width > 1 else n, np_dtype)
     return wp.array(a, dtype=dtype, device="cpu", copy=False)
@@ -80,7 +80,7 @@ def build_chain(env: EnvMap, max_levels=None, pad=PAD):
     border filled from across its seams.
     """
     wp = runtime.warp()
-    from bake.kernels.chain import Chain, chain_reduce
+    from bake.kernels.chain import chain_reduce
     from bake.kernels.resample import make_fill
 
     f = env.faces
@@ -104,14 +104,31 @@ def build_chain(env: EnvMap, max_levels=None, pad=PAD):
     borders_only = 0 if layouts.get(env.layout).disk else 1
     for base, (h, w) in zip(offsets, shapes):
         n = f * (h + 2 * pad)
-        runtime.launch_split(fill, n, [data, vmask, base, f, w, h, pad, borders_only], threads=_threads(n * (w + 2 * pad)))
+        # (without invalid inner texels only the border is computed: its texels are the work)
+        work = n * (w + 2 * pad) if not borders_only else f * 2 * pad * (h + w + 4 * pad)
+        runtime.launch_split(fill, n, [data, vmask, base, f, w, h, pad, borders_only], threads=_threads(work))
+    return _chain(data, shapes, offsets, f, pad)
+
+
+def chain_shape(layout: str, faces: int, h: int, w: int, pad=PAD):
+    """The Chain that build_chain makes for a map of this shape, without its texels (an empty
+    data array): what kernels that only need the levels' sizes (the resampling plan) take."""
+    wp = runtime.warp()
+    shapes, offsets, _, _ = level_weights(layout, faces, h, w, pad)
+    return _chain(wp.zeros(0, dtype=wp.vec3, device="cpu"), shapes, offsets, faces, pad)
+
+
+def _chain(data, shapes, offsets, faces, pad):
+    wp = runtime.warp()
+    from bake.kernels.chain import Chain
+
     ch = Chain()
     ch.data = data
     ch.offset = wp.array(np.array(offsets, np.int32), dtype=wp.int32, device="cpu")
     ch.width = wp.array(np.array([s[1] for s in shapes], np.int32), dtype=wp.int32, device="cpu")
     ch.height = wp.array(np.array([s[0] for s in shapes], np.int32), dtype=wp.int32, device="cpu")
     ch.levels = len(shapes)
-    ch.faces = f
+    ch.faces = faces
     ch.pad = pad
     return ch
 

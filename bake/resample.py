@@ -1,11 +1,13 @@
 """Convert an EnvMap between layouts with footprint-filtered resampling (kernels/resample.py)."""
 
+import threading
+from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from bake import layouts, runtime
-from bake.chain import build_chain, empty, texel_weights
+from bake.chain import build_chain, chain_shape, empty, texel_weights
 from bake.envmap import EnvMap
 
 # Sub-samples per source texel side (spacing 1/DENSITY of a source texel), and the most
@@ -23,6 +25,70 @@ REFINE_N_MAX = 4096
 RING_MAX = 4  # at most this many texels around a hot texel are refined with it
 
 
+# Plans kept for reuse (bytes): a plan depends on the two shapes only, so a batch converting
+# many maps of one size builds it once. 36 bytes per destination texel (57 MB for a 512 cube).
+PLAN_CACHE_BYTES = 256 << 20
+_plans = OrderedDict()
+_plans_lock = threading.Lock()
+
+
+class Plan:
+    """What resample needs of a (source shape, destination shape) pair, radiance aside: per
+    destination texel a packed code (-1: the exact path), the first tap and the steps between
+    taps (kernels/resample.py `plan`). Read-only once built, shared between threads."""
+
+    def __init__(self, code, taps, steps):
+        self.code, self.taps, self.steps = code, taps, steps
+        self.nbytes = code.capacity + taps.capacity + steps.capacity
+
+
+def plan_key(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int):
+    return (env.layout, env.faces, env.height, env.width, to, int(size), float(density), int(n_max), int(levels))
+
+
+def make_plan(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, shape=None) -> Plan:
+    """The resampling plan from `env`'s shape to `to` at `size`, built by the corners and plan
+    kernels on all cores (shape: the source chain, or one without texels from chain_shape)."""
+    wp = runtime.warp()
+    from bake.kernels.resample import make_resample
+
+    lay = layouts.get(to)
+    h, w = lay.face_shape(size)
+    n = lay.faces * h * w
+    corners, plan, _, _ = make_resample(env.layout, to)
+    if shape is None:
+        shape = chain_shape(env.layout, env.faces, env.height, env.width)
+    grid = empty(lay.faces * (h + 1) * (w + 1), wp.vec3)
+    runtime.launch_split(corners, lay.faces * (h + 1), [w, h, grid])
+    code, taps, steps = empty(n, wp.int32), empty(n, wp.vec4), empty(n, wp.vec4)
+    src_texels = float(env.width * env.height)
+    runtime.launch_split(plan, lay.faces * h, [shape, grid, src_texels, w, h, float(density), int(n_max), code, taps, steps])
+    return Plan(code, taps, steps)
+
+
+def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int, build):
+    """The plan for this pair of shapes: a kept one, or build() (kept while PLAN_CACHE_BYTES
+    allows, least recently used dropped first)."""
+    key = plan_key(env, to, size, density, n_max, levels)
+    with _plans_lock:
+        if key in _plans:
+            _plans.move_to_end(key)
+            return _plans[key]
+    p = build()
+    with _plans_lock:
+        if p.nbytes <= PLAN_CACHE_BYTES:
+            _plans[key] = p
+            while sum(q.nbytes for q in _plans.values()) > PLAN_CACHE_BYTES:
+                _plans.popitem(last=False)
+    return p
+
+
+def clear_plans():
+    """Forget every kept plan (benchmarks measuring a first conversion)."""
+    with _plans_lock:
+        _plans.clear()
+
+
 def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, chain=None, refine=True) -> EnvMap:
     """`env` in layout `to` at `size` (face width; lat-long: the full width)."""
     wp = runtime.warp()
@@ -32,26 +98,29 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
     h, w = lay.face_shape(size)
     lay.check_size(h, w, "--size")
     n = lay.faces * h * w
-    corners, kernel, ring = make_resample(env.layout, to)
-    grid = empty(lay.faces * (h + 1) * (w + 1), wp.vec3)
+    corners, plan_kernel, kernel, ring = make_resample(env.layout, to)
     if chain is not None:
         ch = chain
-        runtime.launch_split(corners, lay.faces * (h + 1), [w, h, grid])
+        plan = cached_plan(env, to, size, density, n_max, ch.levels, lambda: make_plan(env, to, size, density, n_max, shape=ch))
     else:
-        # The corner grid does not depend on the chain: map it while the chain is built, so the
-        # cores stay busy through the chain's small single-thread levels. Each launch writes its
-        # own outputs from one thread per element, so the bits do not change.
-        wp.load_module(corners.module, device="cpu")  # compile (or load) here, not in the thread
+        # The plan does not depend on the chain's texels: build it (when no plan for these
+        # shapes is kept) while the chain is built, so the cores stay busy through the chain's
+        # small single-thread levels. Each launch writes its own outputs from one thread per
+        # element, so the bits do not change.
+        shape = chain_shape(env.layout, env.faces, env.height, env.width)
+        for k in (corners, plan_kernel):
+            wp.load_module(k.module, device="cpu")  # compile (or load) here, not in the thread
         with ThreadPoolExecutor(max_workers=1) as pool:
-            job = pool.submit(runtime.launch_split, corners, lay.faces * (h + 1), [w, h, grid])
+            job = pool.submit(cached_plan, env, to, size, density, n_max, shape.levels, lambda: make_plan(env, to, size, density, n_max, shape=shape))
             ch = build_chain(env)
-            job.result()
+            plan = job.result()
     out = empty(n, wp.vec3)
     texel_power = empty(n, float)
     omega = texel_weights(to, h, w)
     src_texels = float(env.width * env.height)
     everything = wp.zeros(0, dtype=wp.int32, device="cpu")
-    runtime.launch_split(kernel, lay.faces * h, [ch, grid, src_texels, w, h, float(density), int(n_max), everything, omega, out, texel_power])
+    common = [ch, src_texels, w, h, float(density), int(n_max), plan.code, plan.taps, plan.steps]
+    runtime.launch_split(kernel, lay.faces * h, [*common, everything, omega, out, texel_power])
     if refine and density < REFINE_DENSITY:
         power = texel_power.numpy()
         # hot: a large share of the total, and well above the average texel (a sun, not a sky)
@@ -71,7 +140,8 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
             dens = REFINE_DENSITY * min(1.0, np.sqrt(REFINE_BUDGET / max(cost, 1.0)))
             if dens > density:
                 todo = wp.array(hot, dtype=wp.int32, device="cpu")
-                runtime.launch_split(kernel, int(hot.size), [ch, grid, src_texels, w, h, float(dens), REFINE_N_MAX, todo, omega, out, texel_power])
+                refined = [ch, src_texels, w, h, float(dens), REFINE_N_MAX, plan.code, plan.taps, plan.steps]
+                runtime.launch_split(kernel, int(hot.size), [*refined, todo, omega, out, texel_power])
     data = out.numpy().reshape(lay.faces, h, w, 3)
     return EnvMap(to, data, dict(env.meta))
 

@@ -4,7 +4,9 @@ Both are measured against a heavily supersampled reference: an analytic environm
 gradient, a 20x20 checker and a 1-degree sun) averaged over each destination texel's own
 footprint with 8x8 points. py360convert places its cube samples on a grid that includes the face
 edges (linspace(-0.5, 0.5, w)); its reference uses that grid and spacing, so each method is held
-to its own texel definition. Times are the best of 5 warm runs (wall clock, and the process's
+to its own texel definition. Both keep the geometry of a pair of shapes for later calls (py360convert's sampler
+cache, bake's resampling plan): the first call for a pair of shapes and a later one are measured
+apart (the caches are cleared before each first-call run). Times are the best of 5 warm runs (wall clock, and the process's
 CPU time beside it, which the other engineers' load on the shared cores disturbs less); bake uses
 all cores ($BAKE_THREADS), py360convert is single-threaded numpy/scipy. The load average is
 printed before and after. Last, bake's forward conversion is broken down by stage on one thread
@@ -101,70 +103,86 @@ def best_of(fn, runs=5):
 
 def breakdown(env, size=512, runs=5):
     """One-thread CPU seconds of the stages of bake's lat-long -> cube (best of `runs`): the
-    chain build, the corner grid, the main filtering kernel, and the rest of `resample`
-    (refinement of hot texels, numpy glue), as ns per output texel."""
-    from bake import runtime
-    from bake.chain import build_chain, empty, texel_weights
-    from bake.kernels.resample import make_resample
+    chain build, the plan (corner grid and per-texel taps: shapes only), applying the plan to
+    the chain, and the rest of `resample` (refinement of hot texels, numpy glue), as ns per
+    output texel."""
+    from bake import resample as rs
+    from bake.chain import build_chain
 
-    wp = runtime.warp()
     saved = os.environ.get("BAKE_THREADS")
     os.environ["BAKE_THREADS"] = "1"
     try:
         n = 6 * size * size
-        corners, kernel, _ = make_resample("latlong", "cube")
-        grid = empty(6 * (size + 1) ** 2, wp.vec3)
-        out, power = empty(n, wp.vec3), empty(n, float)
-        omega = texel_weights("cube", size, size)
-        none = wp.zeros(0, dtype=wp.int32, device="cpu")
-        ch, t_chain, c_chain = best_of(lambda: build_chain(env), runs)
-        _, _, c_grid = best_of(lambda: runtime.launch_split(corners, 6 * (size + 1), [size, size, grid]), runs)
-        args = [ch, grid, float(env.width * env.height), size, size, 2.0, 16, none, omega, out, power]
-        _, _, c_kernel = best_of(lambda: runtime.launch_split(kernel, 6 * size, args), runs)
-        _, _, c_all = best_of(lambda: resample(env, "cube", size, chain=ch), runs)
+        ch, _, c_chain = best_of(lambda: build_chain(env), runs)
+        _, _, c_plan = best_of(lambda: rs.make_plan(env, "cube", size, shape=ch), runs)
+        rs.resample(env, "cube", size, chain=ch)  # keeps the plan
+        _, _, c_all = best_of(lambda: rs.resample(env, "cube", size, chain=ch, refine=False), runs)
+        _, _, c_refined = best_of(lambda: rs.resample(env, "cube", size, chain=ch), runs)
     finally:
         if saved is None:
             del os.environ["BAKE_THREADS"]
         else:
             os.environ["BAKE_THREADS"] = saved
-    rest = c_all - c_grid - c_kernel
-    parts = [("chain build", c_chain), ("corner grid", c_grid), ("main kernel", c_kernel), ("refinement + glue", rest)]
-    print("\none-thread CPU of bake's 2048x1024 -> 512 cube, by stage:")
+    parts = [("chain build", c_chain), ("plan (corners, taps)", c_plan), ("apply the plan + glue", c_all), ("refinement", c_refined - c_all)]
+    print("\none-thread CPU of bake's 2048x1024 -> 512 cube, by stage (a kept plan skips the second row):")
     print("| stage | CPU ms | ns per output texel |")
     print("|---|---:|---:|")
     for name, c in parts:
         print(f"| {name} | {c * 1e3:.1f} | {c / n * 1e9:.0f} |")
-    total = c_chain + c_all
+    total = c_chain + c_plan + c_refined
     print(f"| total | {total * 1e3:.1f} | {total / n * 1e9:.0f} |")
 
 
 def main():
     import py360convert
+    from py360convert.utils import CubeFaceSampler, EquirecSampler
+
+    from bake.resample import clear_plans
 
     print("building the analytic source and references ...", flush=True)
     src = latlong_source()
     env = EnvMap("latlong", src[None].astype(np.float32))
     ref_bake = bake_cube_reference(512)
     ref_py = py360_cube_reference(512)
+    src32 = src.astype(np.float32)
+
+    def e2c(first):
+        if first:
+            EquirecSampler.from_cubemap.cache_clear()
+        return py360convert.e2c(src32, face_w=512, mode="bilinear", cube_format="horizon")
+
+    def c2e(cube, first):
+        if first:
+            CubeFaceSampler.from_equirec.cache_clear()
+        return py360convert.c2e(cube, h=1024, w=2048, mode="bilinear", cube_format="horizon")
+
+    def to_cube(first):
+        if first:
+            clear_plans()
+        return resample(env, "cube", 512)
+
+    def to_latlong(cube, first):
+        if first:
+            clear_plans()
+        return resample(cube, "latlong", 2048)
 
     resample(resample(env, "cube", 64), "latlong", 128)  # warm the kernel cache
     print(f"load average before: {os.getloadavg()[0]:.1f} (2 cores)", flush=True)
-    cube_b, t_b, c_b = best_of(lambda: resample(env, "cube", 512))
-    cube_p, t_p, c_p = best_of(lambda: py360convert.e2c(src.astype(np.float32), face_w=512, mode="bilinear", cube_format="horizon"))
-    err_b = rel_rmse(cube_b.data, ref_bake)
-    err_p = rel_rmse(cube_p, ref_py)
-
-    back_b, tb_b, cb_b = best_of(lambda: resample(cube_b, "latlong", 2048))
-    back_p, tb_p, cb_p = best_of(lambda: py360convert.c2e(cube_p, h=1024, w=2048, mode="bilinear", cube_format="horizon"))
+    rows = []
+    for first in (True, False):
+        # Each side's geometry (py360convert's sampler, bake's plan) is computed on the first
+        # call for a pair of shapes and kept by both for later calls: measure both cases.
+        what = "first call" if first else "shapes seen before"
+        cube_b, t_b, c_b = best_of(lambda: to_cube(first))
+        cube_p, t_p, c_p = best_of(lambda: e2c(first))
+        back_b, tb_b, cb_b = best_of(lambda: to_latlong(cube_b, first))
+        back_p, tb_p, cb_p = best_of(lambda: c2e(cube_p, first))
+        err_b, err_p = rel_rmse(cube_b.data, ref_bake), rel_rmse(cube_p, ref_py)
+        # both returned lat-longs use the same raster as the source (their u runs the same way)
+        eb_b, eb_p = rel_rmse(back_b.data[0], src), rel_rmse(back_p, src)
+        rows.append((f"2048x1024 -> 512 cube, {what}", t_b, t_p, c_b, c_p, err_b, err_p))
+        rows.append((f"512 cube -> 2048x1024, {what}", tb_b, tb_p, cb_b, cb_p, eb_b, eb_p))
     load_after = os.getloadavg()[0]
-    # both returned lat-longs use the same raster as the source (their u runs the same way)
-    eb_b = rel_rmse(back_b.data[0], src)
-    eb_p = rel_rmse(back_p, src)
-
-    rows = [
-        ("2048x1024 -> 512 cube", t_b, t_p, c_b, c_p, err_b, err_p),
-        ("512 cube -> 2048x1024", tb_b, tb_p, cb_b, cb_p, eb_b, eb_p),
-    ]
     print(f"load average after: {load_after:.1f}")
     print()
     print("| conversion | bake s | py360convert s | speed-up | bake CPU s | py360convert CPU s | CPU ratio | bake rel. RMSE | py360convert rel. RMSE | error ratio |")

@@ -81,8 +81,9 @@ def chain_reduce(
 ):
     # One thread per padded row of level l+1 (a loop along the row spares per-texel index
     # divisions). An inner texel is the solid-angle-weighted mean of its 2x2 children at level
-    # l (a child past an odd edge does not exist and weighs zero), so every level keeps the
-    # map's integral over the sphere; border texels are written as zero (filled afterwards).
+    # l, so every level keeps the map's integral over the sphere; border texels are written as
+    # zero (filled afterwards). A child past an odd edge lies in level l's border, whose weight
+    # is zero (and whose texels are still zero here), so every inner texel reads all four.
     r = wp.tid() + offset
     wp2 = w2 + 2 * pad
     hp2 = h2 + 2 * pad
@@ -90,20 +91,26 @@ def chain_reduce(
     f = r // hp2
     j2 = base2 + r * wp2
     row = w + 2 * pad
-    for xp in range(wp2):
-        x = xp - pad
-        acc = wp.vec3(0.0)
-        osum = float(0.0)
-        if x >= 0 and x < w2 and y >= 0 and y < h2:
-            for k in range(4):
-                cx = 2 * x + k % 2
-                cy = 2 * y + k // 2
-                if cx < w and cy < h:
-                    j = base + (f * (h + 2 * pad) + cy + pad) * row + cx + pad
-                    o = weight[j]
-                    acc += o * data[j]
-                    osum += o
-        if osum > 0.0:
-            data[j2 + xp] = acc / osum
-        else:
+    if y < 0 or y >= h2:
+        for xp in range(wp2):
             data[j2 + xp] = wp.vec3(0.0)
+        return
+    for xp in range(pad):
+        data[j2 + xp] = wp.vec3(0.0)
+        data[j2 + pad + w2 + xp] = wp.vec3(0.0)
+    j = base + (f * (h + 2 * pad) + 2 * y + pad) * row + pad
+    for x in range(w2):
+        o0 = weight[j]
+        o1 = weight[j + 1]
+        o2 = weight[j + row]
+        o3 = weight[j + row + 1]
+        acc = o0 * data[j]
+        acc += o1 * data[j + 1]
+        acc += o2 * data[j + row]
+        acc += o3 * data[j + row + 1]
+        osum = o0 + o1 + o2 + o3
+        if osum > 0.0:
+            data[j2 + pad + x] = acc / osum
+        else:
+            data[j2 + pad + x] = wp.vec3(0.0)
+        j += 2

@@ -1,6 +1,9 @@
 """One generic resampling kernel, specialised per (source, destination) layout pair.
 
 Each destination texel is filtered over its footprint, the image of its square in the source.
+The work is split in two: a plan (`corners`, then `plan`: which taps each texel reads) that
+depends on the two layouts' shapes only, and `apply`, which reads the chain through the plan.
+A batch of conversions between the same shapes builds the plan once (bake/resample.py).
 
 Fast path (nearly every texel). A first pass maps the destination's texel-corner grid to source
 coordinates once (one mapping per texel, shared by four texels). From its four corners a texel's
@@ -64,6 +67,17 @@ CORNER_NUDGE = wp.constant(1.0e-3)
 TAP_DENSITY = wp.constant(1.0)
 
 
+# A texel's taps packed in one int32 by plan(): source face (3 bits), taps along each axis
+# (8 bits each, so at most CODE_MAX_TAPS; a footprint that needs more goes the exact path),
+# level l0 (5 bits) and whether level l0 + 1 is blended in (1 bit).
+CODE_MAX_TAPS = wp.constant(255)
+
+
+@wp.func
+def pack_code(face: int, n1: int, n2: int, l0: int, two: int):
+    return face | (n1 << 3) | (n2 << 11) | (l0 << 19) | (two << 24)
+
+
 @wp.func
 def tap_inside(data: wp.array(dtype=wp.vec3), base: int, row: int, w: int, h: int, p: int, u: float, v: float):
     """chain_bilinear at one level with its addressing hoisted (base indexes texel (-p, -p) of
@@ -89,12 +103,16 @@ def _memo(key, build):
 
 
 def make_resample(src: str, dst: str):
-    """(corners, resample) kernels for one (source, destination) layout pair.
+    """(corners, plan, apply, ring) kernels for one (source, destination) layout pair.
 
-    `corners` maps the destination's texel-corner grid to source coordinates once; `resample`
-    then filters every destination texel from its four corners (the fast path) or, where the
-    corners do not describe a small parallelogram inside one source face, by mapping each
-    sub-sample exactly (`exact`, also used for the hot-texel refinement).
+    `corners` maps the destination's texel-corner grid to source coordinates once; `plan`
+    turns each texel's four corners into its fast-path taps (a packed code, the first tap and
+    the steps between taps), or marks it for the exact path where the corners do not describe
+    a small parallelogram inside one source face; `apply` reads the chain through those taps,
+    or maps each sub-sample exactly (`exact`, also used for the hot-texel refinement). The
+    corners and the plan depend on the two layouts' shapes only, so a plan serves every
+    conversion between the same shapes (bake/resample.py keeps a few). `ring` finds the
+    texels around hot ones for the refinement.
     """
 
     def build():
@@ -204,25 +222,21 @@ def make_resample(src: str, dst: str):
                 out[r * (w + 1) + cx] = fuv
 
         @wp.kernel(module="unique")
-        def resample(
-            chain: Chain,
+        def plan(
+            chain: Chain,  # the source chain's shape (its data is not read)
             grid: wp.array(dtype=wp.vec3),  # corners() of the destination
             src_texels: float,  # level-0 texels per unit (u, v) area of one source face: w * h
             w: int,
             h: int,
             density: float,  # sub-samples per source texel side (2: half-texel spacing)
             n_max: int,
-            todo: wp.array(dtype=wp.int32),  # texels to compute exactly, with the full box (refinement)
-            omega: wp.array(dtype=float),  # destination texel solid angles
-            out: wp.array(dtype=wp.vec3),
-            power: wp.array(dtype=float),  # omega |r + g + b| per texel (main pass only)
+            code: wp.array(dtype=wp.int32),  # per texel: -1 (exact path) or the taps' pack_code
+            taps: wp.array(dtype=wp.vec4),  # first tap (u, v) and the step between taps along e1
+            steps: wp.array(dtype=wp.vec4),  # step along e2 and the weight of level l0 + 1 (multi-tap only)
             offset: int,
         ):
-            if todo.shape[0] > 0:
-                i = todo[wp.tid() + offset]
-                out[i] = exact(chain, src_texels, w, h, density, n_max, 0, i % w, (i // w) % h, i // (w * h))
-                return
-            # One thread per destination row.
+            # One thread per destination row: the fast path's footprint test and its taps, for
+            # `apply`. Everything here depends on the two layouts' shapes only, never on radiance.
             r = wp.tid() + offset
             y = r % h
             f = r // h
@@ -236,31 +250,25 @@ def make_resample(src: str, dst: str):
             ish = 1.0 / sh
             rx0 = float(chain.pad - 1) / sw
             ry0 = float(chain.pad - 1) / sh
-            # level-0 addressing, hoisted out of the taps
             pad = chain.pad
-            w0 = chain.width[0]
-            h0 = chain.height[0]
-            row0 = w0 + 2 * pad
-            fs0 = (h0 + 2 * pad) * row0
-            off0 = chain.offset[0]
             for x in range(w):
                 k = (f * (h + 1) + y) * cw + x
+                i = r * w + x
                 c00 = grid[k]
                 c10 = grid[k + 1]
                 c01 = grid[k + cw]
                 c11 = grid[k + cw + 1]
                 sf = int(c00[0])
-                c = wp.vec3(0.0)
                 ok = sf >= 0 and int(c10[0]) == sf and int(c01[0]) == sf and int(c11[0]) == sf
+                # The footprint as a parallelogram in source texels: centre p, edges a (along
+                # destination x) and b (along y).
+                px = 0.25 * (c00[1] + c10[1] + c01[1] + c11[1])
+                py = 0.25 * (c00[2] + c10[2] + c01[2] + c11[2])
+                ax = 0.5 * (c10[1] - c00[1] + c11[1] - c01[1]) * sw
+                ay = 0.5 * (c10[2] - c00[2] + c11[2] - c01[2]) * sh
+                bx = 0.5 * (c01[1] - c00[1] + c11[1] - c10[1]) * sw
+                by = 0.5 * (c01[2] - c00[2] + c11[2] - c10[2]) * sh
                 if ok:
-                    # The footprint as a parallelogram in source texels: centre p, edges a (along
-                    # destination x) and b (along y).
-                    px = 0.25 * (c00[1] + c10[1] + c01[1] + c11[1])
-                    py = 0.25 * (c00[2] + c10[2] + c01[2] + c11[2])
-                    ax = 0.5 * (c10[1] - c00[1] + c11[1] - c01[1]) * sw
-                    ay = 0.5 * (c10[2] - c00[2] + c11[2] - c01[2]) * sh
-                    bx = 0.5 * (c01[1] - c00[1] + c11[1] - c10[1]) * sw
-                    by = 0.5 * (c01[2] - c00[2] + c11[2] - c10[2]) * sh
                     uc = (float(x) + 0.5) / float(w)
                     # The area in source texels from the two densities at the centre. Each corner
                     # of a near-parallelogram spans the same area (edge x edge at that corner);
@@ -275,6 +283,7 @@ def make_resample(src: str, dst: str):
                     area = wp.abs(ax * by - ay * bx)
                     twist = 0.5 * (wp.abs(ax * ey - ay * ex) + wp.abs(ex * by - ey * bx))
                     ok = (area - twist) * sd > dd * (1.0 / AREA_TOL) and (area + twist) * sd < dd * AREA_TOL
+                cd = int(-1)
                 if ok:
                     # Covariance of the footprint's box, times 12: sum of a a^T and b b^T.
                     g00 = ax * ax + bx * bx
@@ -286,9 +295,9 @@ def make_resample(src: str, dst: str):
                     lam2 = wp.max(half - disc, 0.0)
                     if lam1 <= READ_VAR:
                         # The reads' own spread already covers the footprint: one bilinear tap.
-                        ok = px > -rx0 and px < 1.0 + rx0 and py > -ry0 and py < 1.0 + ry0
-                        if ok:
-                            c = tap_inside(chain.data, off0 + sf * fs0, row0, w0, h0, pad, px, py)
+                        if px > -rx0 and px < 1.0 + rx0 and py > -ry0 and py < 1.0 + ry0:
+                            cd = pack_code(sf, 1, 1, 0, 0)
+                            taps[i] = wp.vec4(px, py, 0.0, 0.0)
                     else:
                         e1x = float(1.0)
                         e1y = float(0.0)
@@ -328,32 +337,20 @@ def make_resample(src: str, dst: str):
                             lh = float(pad - 1) / float(chain.height[l0])
                         hx = 0.5 * (wp.abs(e1x) * m1 + wp.abs(e1y) * m2) * isw
                         hy = 0.5 * (wp.abs(e1y) * m1 + wp.abs(e1x) * m2) * ish
-                        ok = px - hx > -lw and px + hx < 1.0 + lw and py - hy > -lh and py + hy < 1.0 + lh
-                        if ok:
+                        inside = px - hx > -lw and px + hx < 1.0 + lw and py - hy > -lh and py + hy < 1.0 + lh
+                        if inside and n1 <= CODE_MAX_TAPS and n2 <= CODE_MAX_TAPS:
                             if n1 * n2 == 1 and l0 == 0 and lod == 0.0:
-                                c = tap_inside(chain.data, off0 + sf * fs0, row0, w0, h0, pad, px, py)
+                                cd = pack_code(sf, 1, 1, 0, 0)
+                                taps[i] = wp.vec4(px, py, 0.0, 0.0)
                             else:
-                                # chain_trilinear's level pair, addressed once for all taps
-                                # (level 0 alone for nearly every texel)
-                                two = False
+                                # chain_trilinear's level pair (level 0 alone for nearly every texel)
                                 tt = float(0.0)
-                                wa = w0
-                                ha = h0
-                                ba = off0 + sf * fs0
-                                wb = w0
-                                hb = h0
-                                bb = ba
+                                two = int(0)
                                 if lod > 0.0:
                                     # lod is already capped at the last level, and l0 = floor(lod)
                                     tt = lod - float(l0)
-                                    lb = wp.min(l0 + 1, chain.levels - 1)
-                                    two = tt > 0.0 and l0 + 1 < chain.levels
-                                    wa = chain.width[l0]
-                                    ha = chain.height[l0]
-                                    wb = chain.width[lb]
-                                    hb = chain.height[lb]
-                                    ba = chain.offset[l0] + sf * (ha + 2 * pad) * (wa + 2 * pad)
-                                    bb = chain.offset[lb] + sf * (hb + 2 * pad) * (wb + 2 * pad)
+                                    if tt > 0.0 and l0 + 1 < chain.levels:
+                                        two = 1
                                 # tap (j, q) at p + (j - (n1 - 1) / 2) d1 + (q - (n2 - 1) / 2) d2, in (u, v)
                                 s1u = m1 / float(n1)
                                 s2u = m2 / float(n2)
@@ -363,26 +360,82 @@ def make_resample(src: str, dst: str):
                                 d2y = e1x * s2u * ish
                                 h1 = 0.5 * float(n1 - 1)
                                 h2 = 0.5 * float(n2 - 1)
-                                x0 = px - h1 * d1x - h2 * d2x
-                                y0 = py - h1 * d1y - h2 * d2y
-                                acc = wp.vec3(0.0)
-                                for j in range(n1):
-                                    tx = x0 + float(j) * d1x
-                                    ty = y0 + float(j) * d1y
-                                    for q in range(n2):
-                                        # inside level l0's padding by the test above, and so
-                                        # inside the coarser level's too
-                                        ct = tap_inside(chain.data, ba, wa + 2 * pad, wa, ha, pad, tx, ty)
-                                        if two:
-                                            ct = ct * (1.0 - tt) + tap_inside(chain.data, bb, wb + 2 * pad, wb, hb, pad, tx, ty) * tt
-                                        acc += ct
-                                        tx += d2x
-                                        ty += d2y
-                                c = acc / float(n1 * n2)
-                if not ok:
-                    c = exact(chain, src_texels, w, h, density, n_max, 1, x, y, f)
-                out[r * w + x] = c
-                power[r * w + x] = omega[r * w + x] * (wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]))
+                                cd = pack_code(sf, n1, n2, l0, two)
+                                taps[i] = wp.vec4(px - h1 * d1x - h2 * d2x, py - h1 * d1y - h2 * d2y, d1x, d1y)
+                                steps[i] = wp.vec4(d2x, d2y, tt, 0.0)
+                code[i] = cd
+
+        @wp.kernel(module="unique")
+        def apply(
+            chain: Chain,
+            src_texels: float,  # level-0 texels per unit (u, v) area of one source face: w * h
+            w: int,
+            h: int,
+            density: float,
+            n_max: int,
+            code: wp.array(dtype=wp.int32),  # plan()
+            taps: wp.array(dtype=wp.vec4),
+            steps: wp.array(dtype=wp.vec4),
+            todo: wp.array(dtype=wp.int32),  # texels to compute exactly, with the full box (refinement)
+            omega: wp.array(dtype=float),  # destination texel solid angles
+            out: wp.array(dtype=wp.vec3),
+            power: wp.array(dtype=float),  # omega |r + g + b| per texel (main pass only)
+            offset: int,
+        ):
+            if todo.shape[0] > 0:
+                i = todo[wp.tid() + offset]
+                out[i] = exact(chain, src_texels, w, h, density, n_max, 0, i % w, (i // w) % h, i // (w * h))
+                return
+            # One thread per destination row.
+            r = wp.tid() + offset
+            # level-0 addressing, hoisted out of the taps
+            pad = chain.pad
+            w0 = chain.width[0]
+            h0 = chain.height[0]
+            row0 = w0 + 2 * pad
+            fs0 = (h0 + 2 * pad) * row0
+            off0 = chain.offset[0]
+            for x in range(w):
+                i = r * w + x
+                cd = code[i]
+                c = wp.vec3(0.0)
+                if cd < 0:
+                    c = exact(chain, src_texels, w, h, density, n_max, 1, x, r % h, r // h)
+                else:
+                    sf = cd & 7
+                    t0 = taps[i]
+                    if cd == pack_code(sf, 1, 1, 0, 0):
+                        c = tap_inside(chain.data, off0 + sf * fs0, row0, w0, h0, pad, t0[0], t0[1])
+                    else:
+                        n1 = (cd >> 3) & CODE_MAX_TAPS
+                        n2 = (cd >> 11) & CODE_MAX_TAPS
+                        l0 = (cd >> 19) & 31
+                        two = (cd >> 24) & 1
+                        t1 = steps[i]
+                        tt = t1[2]
+                        wa = chain.width[l0]
+                        ha = chain.height[l0]
+                        ba = chain.offset[l0] + sf * (ha + 2 * pad) * (wa + 2 * pad)
+                        lb = wp.min(l0 + 1, chain.levels - 1)
+                        wb = chain.width[lb]
+                        hb = chain.height[lb]
+                        bb = chain.offset[lb] + sf * (hb + 2 * pad) * (wb + 2 * pad)
+                        acc = wp.vec3(0.0)
+                        for j in range(n1):
+                            tx = t0[0] + float(j) * t0[2]
+                            ty = t0[1] + float(j) * t0[3]
+                            for q in range(n2):
+                                # inside level l0's padding by plan's test, and so inside the
+                                # coarser level's too
+                                ct = tap_inside(chain.data, ba, wa + 2 * pad, wa, ha, pad, tx, ty)
+                                if two != 0:
+                                    ct = ct * (1.0 - tt) + tap_inside(chain.data, bb, wb + 2 * pad, wb, hb, pad, tx, ty) * tt
+                                acc += ct
+                                tx += t1[0]
+                                ty += t1[1]
+                        c = acc / float(n1 * n2)
+                out[i] = c
+                power[i] = omega[i] * (wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]))
 
         @wp.kernel(module="unique")
         def ring(
@@ -418,7 +471,7 @@ def make_resample(src: str, dst: str):
                         qy = wp.clamp(int(q[2] * float(h)), 0, h - 1)
                         near[j] = (int(q[0]) * h + qy) * w + qx
 
-        return corners, resample, ring
+        return corners, plan, apply, ring
 
     return _memo(("resample", src, dst), build)
 

@@ -8,7 +8,8 @@ import pytest
 
 from bake import ingest, procedural
 from bake.envmap import EnvMap
-from bake.resample import directions, lookup, resample
+from bake.chain import build_chain
+from bake.resample import clear_plans, directions, lookup, resample
 from tests.conftest import shared
 from tests.reference import layouts_ref as ref
 
@@ -30,6 +31,12 @@ def analytic(d):
     g = 1.0 + 0.4 * d[..., 2] - 0.2 * d[..., 0] * d[..., 1]
     b = 1.5 + 0.5 * d[..., 1]
     return np.stack([r, g, b], -1)
+
+
+def resample_plans_kept():
+    import bake.resample as rs
+
+    return len(rs._plans)
 
 
 @pytest.fixture(scope="module")
@@ -169,8 +176,50 @@ def test_bit_identical_across_thread_counts(sky, monkeypatch):
     outs = []
     for threads in ("1", "2", "3"):
         monkeypatch.setenv("BAKE_THREADS", threads)
+        clear_plans()  # the plan too is built with this thread count
         outs.append(resample(sky, "cube", 48).data.tobytes())
     assert outs[0] == outs[1] == outs[2]
+
+
+@pytest.mark.parametrize("src,to,size", [("latlong", "cube", 40), ("cube", "latlong", 160), ("sphere", "octahedral", 64), ("latlong", "paraboloid", 48)])
+def test_kept_plan_gives_the_same_bits(src, to, size):
+    """A conversion through a kept plan (the second one between these shapes, or with the chain
+    given) equals one that builds its plan afresh, bit for bit."""
+    env = smooth_env() if src == "latlong" else resample(smooth_env(), src, 48 if src == "cube" else 96)
+    clear_plans()
+    fresh = resample(env, to, size).data
+    assert resample_plans_kept() >= 1
+    again = resample(env, to, size).data
+    with_chain = resample(env, to, size, chain=build_chain(env)).data
+    assert fresh.tobytes() == again.tobytes() == with_chain.tobytes()
+
+
+def test_plan_is_kept_per_pair_of_shapes():
+    """A plan serves only the shapes it was built for: converting a second source of another
+    size to the same destination gives what it gives with no plan kept."""
+    a, b = smooth_env(h=64, w=128), smooth_env(h=32, w=64)
+    clear_plans()
+    resample(a, "cube", 24)
+    b_after_a = resample(b, "cube", 24).data
+    clear_plans()
+    assert resample(b, "cube", 24).data.tobytes() == b_after_a.tobytes()
+    assert resample_plans_kept() == 1
+
+
+def test_plan_cache_stays_within_its_budget(monkeypatch):
+    import bake.resample as rs
+
+    env = smooth_env(h=32, w=64)
+    clear_plans()
+    size_of = lambda n: 6 * n * n * 36  # noqa: E731 - bytes of a cube plan: int32 code, two vec4
+    monkeypatch.setattr(rs, "PLAN_CACHE_BYTES", size_of(16) + size_of(12))
+    for n in (8, 12, 16):
+        resample(env, "cube", n)
+    kept = [k[5] for k in rs._plans]
+    assert kept == [12, 16]  # the oldest dropped to make room
+    resample(env, "cube", 40)  # larger than the whole budget: used, not kept
+    assert [k[5] for k in rs._plans] == [12, 16]
+    assert sum(p.nbytes for p in rs._plans.values()) <= rs.PLAN_CACHE_BYTES
 
 
 @pytest.mark.data

@@ -23,7 +23,7 @@ def empty(n, dtype):
     costs ~2.5x less in page faults than warp's own allocation (measured 14 vs 34 ms for 50 MB):
     a conversion writes ~70 MB of fresh chain, corner grid and output."""
     wp = runtime.warp()
-    width = {wp.vec3: 3, wp.vec4: 4}.get(dtype, 1)
+    width = {wp.vec2: 2, wp.vec3: 3, wp.vec4: 4}.get(dtype, 1)
     np_dtype = np.int32 if dtype == wp.int32 else np.float32
     a = np.empty((n, width) if width > 1 else n, np_dtype)
     return wp.array(a, dtype=dtype, device="cpu", copy=False)
@@ -33,9 +33,14 @@ def empty(n, dtype):
 def texel_weights(layout: str, h: int, w: int):
     """Exact texel solid angles of a layout as a float32 warp array (faces * h * w), cached:
     they depend on the shape only, and computing them costs as much as a small conversion."""
-    wp = runtime.warp()
     omega = layouts.get(layout).texel_solid_angle(h, w)
-    return wp.array(np.ascontiguousarray(omega.reshape(-1), np.float32), dtype=float, device="cpu")
+    return _warp_view(np.ascontiguousarray(omega.reshape(-1), np.float32))
+
+
+def _warp_view(a):
+    """A float CPU warp array over numpy memory `a` (no copy; the warp array keeps `a` alive)."""
+    wp = runtime.warp()
+    return wp.array(a, dtype=float, device="cpu", copy=False)
 
 
 def level_shapes(h, w, min_size=1):
@@ -47,28 +52,31 @@ def level_shapes(h, w, min_size=1):
     return shapes
 
 
+def level_layout(faces: int, h: int, w: int, pad: int = PAD):
+    """(shapes, offsets) of a chain's levels: each level's (h, w) and where it starts."""
+    shapes = level_shapes(h, w)
+    sizes = [faces * (lh + 2 * pad) * (lw + 2 * pad) for lh, lw in shapes]
+    return shapes, [int(o) for o in np.cumsum([0] + sizes[:-1])]
+
+
 @lru_cache(maxsize=4)
 def level_weights(layout: str, faces: int, h: int, w: int, pad: int = PAD):
-    """(shapes, offsets, weight, valid) of a chain: every level's padded texel solid angles
-    (children's sums, 0 on borders and outside disks) and validity mask, as float32 warp arrays.
+    """(shapes, offsets, weight) of a chain: every level's padded texel solid angles (children's
+    sums, 0 on borders and outside disks: a texel is valid where its weight is positive), as a
+    float32 warp array.
     They depend on the shape only, so they are computed once (float64 sums, numpy) and shared."""
-    wp = runtime.warp()
-    shapes = level_shapes(h, w)
+    shapes, offsets = level_layout(faces, h, w, pad)
+    sizes = [faces * (lh + 2 * pad) * (lw + 2 * pad) for lh, lw in shapes]
+    weight = np.zeros(sum(sizes), np.float32)
     omega = layouts.get(layout).texel_solid_angle(h, w)
-    offsets, weights, total = [], [], 0
-    for lh, lw in shapes:
+    for (lh, lw), off, size in zip(shapes, offsets, sizes):
         if (lh, lw) != omega.shape[1:]:
-            op = np.zeros((faces, 2 * lh, 2 * lw))
-            op[:, : omega.shape[1], : omega.shape[2]] = omega
-            omega = op.reshape(faces, lh, 2, lw, 2).sum(axis=(2, 4))
-        padded = np.zeros((faces, lh + 2 * pad, lw + 2 * pad), np.float32)
-        padded[:, pad : pad + lh, pad : pad + lw] = omega
-        offsets.append(total)
-        total += padded.size
-        weights.append(padded.reshape(-1))
-    weight = np.concatenate(weights)
-    valid = (weight > 0).astype(np.float32)
-    return shapes, offsets, wp.array(weight, dtype=float, device="cpu"), wp.array(valid, dtype=float, device="cpu")
+            # the sum of each 2x2 block of children (a child past an odd edge weighs zero)
+            if omega.shape[1] % 2 or omega.shape[2] % 2:
+                omega = np.pad(omega, ((0, 0), (0, omega.shape[1] % 2), (0, omega.shape[2] % 2)))
+            omega = (omega[:, 0::2, 0::2] + omega[:, 0::2, 1::2]) + (omega[:, 1::2, 0::2] + omega[:, 1::2, 1::2])
+        weight[off : off + size].reshape(faces, lh + 2 * pad, lw + 2 * pad)[:, pad : pad + lh, pad : pad + lw] = omega
+    return shapes, offsets, _warp_view(weight)
 
 
 def build_chain(env: EnvMap, max_levels=None, pad=PAD):
@@ -84,7 +92,7 @@ def build_chain(env: EnvMap, max_levels=None, pad=PAD):
     from bake.kernels.resample import make_fill
 
     f = env.faces
-    shapes, offsets, weight, vmask = level_weights(env.layout, f, env.height, env.width, pad)
+    shapes, offsets, weight = level_weights(env.layout, f, env.height, env.width, pad)
     if max_levels is not None:
         shapes, offsets = shapes[:max_levels], offsets[:max_levels]
     h, w = shapes[-1]
@@ -106,7 +114,7 @@ def build_chain(env: EnvMap, max_levels=None, pad=PAD):
         n = f * (h + 2 * pad)
         # (without invalid inner texels only the border is computed: its texels are the work)
         work = n * (w + 2 * pad) if not borders_only else f * 2 * pad * (h + w + 4 * pad)
-        runtime.launch_split(fill, n, [data, vmask, base, f, w, h, pad, borders_only], threads=_threads(work))
+        runtime.launch_split(fill, n, [data, weight, base, f, w, h, pad, borders_only], threads=_threads(work))
     return _chain(data, shapes, offsets, f, pad)
 
 
@@ -114,7 +122,7 @@ def chain_shape(layout: str, faces: int, h: int, w: int, pad=PAD):
     """The Chain that build_chain makes for a map of this shape, without its texels (an empty
     data array): what kernels that only need the levels' sizes (the resampling plan) take."""
     wp = runtime.warp()
-    shapes, offsets, _, _ = level_weights(layout, faces, h, w, pad)
+    shapes, offsets = level_layout(faces, h, w, pad)
     return _chain(wp.zeros(0, dtype=wp.vec3, device="cpu"), shapes, offsets, faces, pad)
 
 

@@ -6,8 +6,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from bake import layouts, runtime
-from bake.chain import build_chain, chain_shape, empty, texel_weights
+from bake import layouts, plan_store, runtime
+from bake.chain import build_chain, chain_shape, empty, level_weights, texel_weights
 from bake.envmap import EnvMap
 
 # Sub-samples per source texel side (spacing 1/DENSITY of a source texel), and the most
@@ -26,20 +26,28 @@ RING_MAX = 4  # at most this many texels around a hot texel are refined with it
 
 
 # Plans kept for reuse (bytes): a plan depends on the two shapes only, so a batch converting
-# many maps of one size builds it once. 36 bytes per destination texel (57 MB for a 512 cube).
+# many maps of one size builds it once. 32 bytes per destination texel (50 MB for a 512 cube),
+# of which a one-tap texel's 12 (its code and tap) are all that a conversion reads for it.
 PLAN_CACHE_BYTES = 256 << 20
+# Destination rows per thread of the plan kernel: each band maps one corner row more than it
+# has rows (3 % more mappings at 32), and keeps its two corner rows in cache.
+PLAN_BAND = 32
 _plans = OrderedDict()
 _plans_lock = threading.Lock()
 
 
 class Plan:
     """What resample needs of a (source shape, destination shape) pair, radiance aside: per
-    destination texel a packed code (-1: the exact path), the first tap and the steps between
-    taps (kernels/resample.py `plan`). Read-only once built, shared between threads."""
+    destination texel a packed code (-1: the exact path) and the first tap, and for texels of
+    several taps the steps between them and the weight of the coarser level (kernels/resample.py
+    `plan`). Read-only once built, shared between threads."""
 
-    def __init__(self, code, taps, steps):
-        self.code, self.taps, self.steps = code, taps, steps
-        self.nbytes = code.capacity + taps.capacity + steps.capacity
+    def __init__(self, code, start, steps, blend):
+        self.code, self.start, self.steps, self.blend = code, start, steps, blend
+        self.nbytes = sum(a.capacity for a in (code, start, steps, blend))
+
+    def args(self):
+        return [self.code, self.start, self.steps, self.blend]
 
 
 def plan_key(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int):
@@ -47,34 +55,44 @@ def plan_key(env: EnvMap, to: str, size: int, density: float, n_max: int, levels
 
 
 def make_plan(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, shape=None) -> Plan:
-    """The resampling plan from `env`'s shape to `to` at `size`, built by the corners and plan
-    kernels on all cores (shape: the source chain, or one without texels from chain_shape)."""
+    """The resampling plan from `env`'s shape to `to` at `size`, built by the plan kernel on
+    all cores (shape: the source chain, or one without texels from chain_shape)."""
     wp = runtime.warp()
     from bake.kernels.resample import make_resample
 
     lay = layouts.get(to)
     h, w = lay.face_shape(size)
     n = lay.faces * h * w
-    corners, plan, _, _ = make_resample(env.layout, to)
+    plan, _, _ = make_resample(env.layout, to)
     if shape is None:
         shape = chain_shape(env.layout, env.faces, env.height, env.width)
-    grid = empty(lay.faces * (h + 1) * (w + 1), wp.vec3)
-    runtime.launch_split(corners, lay.faces * (h + 1), [w, h, grid])
-    code, taps, steps = empty(n, wp.int32), empty(n, wp.vec4), empty(n, wp.vec4)
+    bands = lay.faces * -(-h // PLAN_BAND)
+    scratch = empty(bands * 2 * (w + 1), wp.vec3)
+    code, start, steps, blend = empty(n, wp.int32), empty(n, wp.vec2), empty(n, wp.vec4), empty(n, float)
     src_texels = float(env.width * env.height)
-    runtime.launch_split(plan, lay.faces * h, [shape, grid, src_texels, w, h, float(density), int(n_max), code, taps, steps])
-    return Plan(code, taps, steps)
+    args = [shape, scratch, src_texels, w, h, float(density), int(n_max), PLAN_BAND, code, start, steps, blend]
+    runtime.launch_split(plan, bands, args)
+    return Plan(code, start, steps, blend)
 
 
 def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int, build):
-    """The plan for this pair of shapes: a kept one, or build() (kept while PLAN_CACHE_BYTES
-    allows, least recently used dropped first)."""
+    """The plan for this pair of shapes: one kept in memory, else one kept on disk by an
+    earlier run (bake/plan_store.py), else build() (then kept in both: in memory while
+    PLAN_CACHE_BYTES allows, least recently used dropped first)."""
     key = plan_key(env, to, size, density, n_max, levels)
     with _plans_lock:
         if key in _plans:
             _plans.move_to_end(key)
             return _plans[key]
-    p = build()
+    n = layouts.get(to).faces * int(np.prod(layouts.get(to).face_shape(size)))
+    stored = plan_store.load(key, n)
+    if stored is not None:
+        wp = runtime.warp()
+        p = Plan(*(wp.array(a, dtype=t, device="cpu", copy=False) for a, t in zip(stored, (wp.int32, wp.vec2, wp.vec4, float))))
+    else:
+        p = build()
+        if plan_store.enabled() and n >= plan_store.MIN_TEXELS:
+            plan_store.keep_later(key, *(a.numpy() for a in p.args()))
     with _plans_lock:
         if p.nbytes <= PLAN_CACHE_BYTES:
             _plans[key] = p
@@ -84,9 +102,14 @@ def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, lev
 
 
 def clear_plans():
-    """Forget every kept plan (benchmarks measuring a first conversion)."""
+    """Forget every plan kept in memory, and the other tables that depend on shapes only
+    (texel solid angles, chain level weights): a benchmark's first conversion computes them
+    all. Plans kept on disk stay (bake/plan_store.py); plans being written are waited for."""
+    plan_store.wait()
     with _plans_lock:
         _plans.clear()
+    texel_weights.cache_clear()
+    level_weights.cache_clear()
 
 
 def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, chain=None, refine=True) -> EnvMap:
@@ -98,28 +121,29 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
     h, w = lay.face_shape(size)
     lay.check_size(h, w, "--size")
     n = lay.faces * h * w
-    corners, plan_kernel, kernel, ring = make_resample(env.layout, to)
+    plan_kernel, kernel, ring = make_resample(env.layout, to)
     if chain is not None:
         ch = chain
         plan = cached_plan(env, to, size, density, n_max, ch.levels, lambda: make_plan(env, to, size, density, n_max, shape=ch))
+        omega = texel_weights(to, h, w)
     else:
-        # The plan does not depend on the chain's texels: build it (when no plan for these
-        # shapes is kept) while the chain is built, so the cores stay busy through the chain's
-        # small single-thread levels. Each launch writes its own outputs from one thread per
-        # element, so the bits do not change.
+        # The plan and the destination's texel solid angles do not depend on the chain's
+        # texels: get them (when none is kept for these shapes) while the chain is built, so
+        # the cores stay busy through the chain's small single-thread levels. Each launch
+        # writes its own outputs from one thread per element, so the bits do not change.
         shape = chain_shape(env.layout, env.faces, env.height, env.width)
-        for k in (corners, plan_kernel):
-            wp.load_module(k.module, device="cpu")  # compile (or load) here, not in the thread
-        with ThreadPoolExecutor(max_workers=1) as pool:
+        wp.load_module(plan_kernel.module, device="cpu")  # compile (or load) here, not in the thread
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
             job = pool.submit(cached_plan, env, to, size, density, n_max, shape.levels, lambda: make_plan(env, to, size, density, n_max, shape=shape))
+            weights = pool.submit(texel_weights, to, h, w)
             ch = build_chain(env)
-            plan = job.result()
+            plan, omega = job.result(), weights.result()
     out = empty(n, wp.vec3)
     texel_power = empty(n, float)
-    omega = texel_weights(to, h, w)
     src_texels = float(env.width * env.height)
     everything = wp.zeros(0, dtype=wp.int32, device="cpu")
-    common = [ch, src_texels, w, h, float(density), int(n_max), plan.code, plan.taps, plan.steps]
+    common = [ch, src_texels, w, h, float(density), int(n_max), *plan.args()]
     runtime.launch_split(kernel, lay.faces * h, [*common, everything, omega, out, texel_power])
     if refine and density < REFINE_DENSITY:
         power = texel_power.numpy()
@@ -140,7 +164,7 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
             dens = REFINE_DENSITY * min(1.0, np.sqrt(REFINE_BUDGET / max(cost, 1.0)))
             if dens > density:
                 todo = wp.array(hot, dtype=wp.int32, device="cpu")
-                refined = [ch, src_texels, w, h, float(dens), REFINE_N_MAX, plan.code, plan.taps, plan.steps]
+                refined = [ch, src_texels, w, h, float(dens), REFINE_N_MAX, *plan.args()]
                 runtime.launch_split(kernel, int(hot.size), [*refined, todo, omega, out, texel_power])
     data = out.numpy().reshape(lay.faces, h, w, 3)
     return EnvMap(to, data, dict(env.meta))

@@ -4,9 +4,10 @@ Both are measured against a heavily supersampled reference: an analytic environm
 gradient, a 20x20 checker and a 1-degree sun) averaged over each destination texel's own
 footprint with 8x8 points. py360convert places its cube samples on a grid that includes the face
 edges (linspace(-0.5, 0.5, w)); its reference uses that grid and spacing, so each method is held
-to its own texel definition. Both keep the geometry of a pair of shapes for later calls (py360convert's sampler
-cache, bake's resampling plan): the first call for a pair of shapes and a later one are measured
-apart (the caches are cleared before each first-call run). Times are the best of 5 warm runs (wall clock, and the process's
+to its own texel definition. Both keep the geometry of a pair of shapes for later calls (py360convert's sampler in memory,
+bake's resampling plan in memory and on disk): a first call (nothing kept; bake also writes its
+plan), a call in a new process after an earlier run (bake reads the plan; for py360convert this
+is a first call), and a call in the same process are measured apart. Times are the best of 5 warm runs (wall clock, and the process's
 CPU time beside it, which the other engineers' load on the shared cores disturbs less); bake uses
 all cores ($BAKE_THREADS), py360convert is single-threaded numpy/scipy. The load average is
 printed before and after. Last, bake's forward conversion is broken down by stage on one thread
@@ -14,8 +15,9 @@ printed before and after. Last, bake's forward conversion is broken down by stag
 """
 
 import os
-
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -90,15 +92,29 @@ def rel_rmse(a, b):
     return float(np.sqrt(((a - b) ** 2).mean() / (b**2).mean()))
 
 
-def best_of(fn, runs=5):
-    """(result, best wall seconds, best CPU seconds of this process)."""
+def best_of(fn, runs=5, setup=None):
+    """(result, best wall seconds, best CPU seconds of this process); setup() runs untimed
+    before each run."""
     out, best, cpu = None, np.inf, np.inf
     for _ in range(runs):
+        if setup is not None:
+            setup()
         t, c = time.perf_counter(), time.process_time()
         out = fn()
         best = min(best, time.perf_counter() - t)
         cpu = min(cpu, time.process_time() - c)
     return out, best, cpu
+
+
+def paired(bake_fn, bake_setup, other_fn, runs=5):
+    """best_of for two functions whose runs alternate: (bake result, wall, CPU), (other ...)."""
+    a = [None, np.inf, np.inf]
+    b = [None, np.inf, np.inf]
+    for _ in range(runs):
+        for fn, setup, acc in ((bake_fn, bake_setup, a), (other_fn, None, b)):
+            out, wall, cpu = best_of(fn, runs=1, setup=setup)
+            acc[:] = [out, min(acc[1], wall), min(acc[2], cpu)]
+    return tuple(a), tuple(b)
 
 
 def breakdown(env, size=512, runs=5):
@@ -156,32 +172,39 @@ def main():
             CubeFaceSampler.from_equirec.cache_clear()
         return py360convert.c2e(cube, h=1024, w=2048, mode="bilinear", cube_format="horizon")
 
-    def to_cube(first):
-        if first:
+    def forget(mode):
+        # "first": nothing kept (the plan is computed, and written for later runs);
+        # "disk": a plan kept by an earlier run, nothing in memory (a new process);
+        # "memory": everything kept in this process.
+        if mode != "memory":
             clear_plans()
-        return resample(env, "cube", 512)
-
-    def to_latlong(cube, first):
-        if first:
-            clear_plans()
-        return resample(cube, "latlong", 2048)
+        if mode == "first":
+            shutil.rmtree(plan_dir, ignore_errors=True)
 
     resample(resample(env, "cube", 64), "latlong", 128)  # warm the kernel cache
+    # plans go to a folder of their own, emptied for the first-call runs
+    plan_dir = Path(tempfile.mkdtemp(prefix="bench-plans-")) / "plans"
+    os.environ["BAKE_CACHE_DIR"] = str(plan_dir.parent)
     print(f"load average before: {os.getloadavg()[0]:.1f} (2 cores)", flush=True)
     rows = []
-    for first in (True, False):
-        # Each side's geometry (py360convert's sampler, bake's plan) is computed on the first
-        # call for a pair of shapes and kept by both for later calls: measure both cases.
-        what = "first call" if first else "shapes seen before"
-        cube_b, t_b, c_b = best_of(lambda: to_cube(first))
-        cube_p, t_p, c_p = best_of(lambda: e2c(first))
-        back_b, tb_b, cb_b = best_of(lambda: to_latlong(cube_b, first))
-        back_p, tb_p, cb_p = best_of(lambda: c2e(cube_p, first))
+    for mode, what in (("first", "first call"), ("disk", "plan from an earlier run"), ("memory", "shapes seen before")):
+        # Each side keeps the geometry of a pair of shapes (py360convert's sampler in memory,
+        # bake's plan in memory and on disk): py360convert has a first and a later call only,
+        # and a new process is a first call for it. The two tools' runs alternate, so that a
+        # change in the machine's speed during the run reaches both.
+        py_first = mode != "memory"
+        (cube_b, t_b, c_b), (cube_p, t_p, c_p) = paired(
+            lambda: resample(env, "cube", 512), lambda: forget(mode), lambda: e2c(py_first)
+        )
+        (back_b, tb_b, cb_b), (back_p, tb_p, cb_p) = paired(
+            lambda: resample(cube_b, "latlong", 2048), lambda: forget(mode), lambda: c2e(cube_p, py_first)
+        )
         err_b, err_p = rel_rmse(cube_b.data, ref_bake), rel_rmse(cube_p, ref_py)
         # both returned lat-longs use the same raster as the source (their u runs the same way)
         eb_b, eb_p = rel_rmse(back_b.data[0], src), rel_rmse(back_p, src)
         rows.append((f"2048x1024 -> 512 cube, {what}", t_b, t_p, c_b, c_p, err_b, err_p))
         rows.append((f"512 cube -> 2048x1024, {what}", tb_b, tb_p, cb_b, cb_p, eb_b, eb_p))
+    shutil.rmtree(plan_dir.parent, ignore_errors=True)
     load_after = os.getloadavg()[0]
     print(f"load average after: {load_after:.1f}")
     print()

@@ -203,61 +203,54 @@ def make_resample(src: str, dst: str):
             fuv = corner_from_dir(corner_to_dir(f, uc, vc))
             return chain_bilinear(chain, 0, int(fuv[0]), fuv[1], fuv[2])
 
-        @wp.kernel(module="unique")
-        def corners(w: int, h: int, out: wp.array(dtype=wp.vec3), offset: int):
-            # One thread per row of the (h + 1) x (w + 1) corner grid of each face: the source
-            # (face, u, v) of every texel corner, face -1 where the corner is outside a disk.
-            # Each corner is taken CORNER_NUDGE texel towards the face's centre so that none lies
+        @wp.func
+        def corner_row(f: int, cy: int, w: int, h: int, out: wp.array(dtype=wp.vec3), base: int):
+            # Row cy of face f's (h + 1) x (w + 1) texel-corner grid: the source (face, u, v) of
+            # every corner, face -1 where the corner is outside a disk, at out[base + cx]. Each
+            # corner is taken CORNER_NUDGE texel towards the face's centre so that none lies
             # exactly on a direction where the source mapping is singular (a lat-long pole, whose
             # azimuth is arbitrary); that moves the footprint by a negligible 1e-3 texel.
-            r = wp.tid() + offset
-            cy = r % (h + 1)
-            f = r // (h + 1)
             v = (float(cy) + wp.where(2 * cy < h, CORNER_NUDGE, -CORNER_NUDGE)) / float(h)
             for cx in range(w + 1):
                 u = (float(cx) + wp.where(2 * cx < w, CORNER_NUDGE, -CORNER_NUDGE)) / float(w)
                 fuv = corner_from_dir(corner_to_dir(f, u, v))
                 if dst_inside(f, u, v) <= 0.0:
                     fuv = wp.vec3(-1.0, fuv[1], fuv[2])
-                out[r * (w + 1) + cx] = fuv
+                out[base + cx] = fuv
 
-        @wp.kernel(module="unique")
-        def plan(
-            chain: Chain,  # the source chain's shape (its data is not read)
-            grid: wp.array(dtype=wp.vec3),  # corners() of the destination
-            src_texels: float,  # level-0 texels per unit (u, v) area of one source face: w * h
+        @wp.func
+        def plan_row(
+            chain: Chain,
+            corners: wp.array(dtype=wp.vec3),
+            top: int,  # where the row's upper and lower corner rows start in `corners`
+            bot: int,
+            r: int,  # destination row (face * h + y)
+            f: int,
             w: int,
             h: int,
-            density: float,  # sub-samples per source texel side (2: half-texel spacing)
+            vc: float,
+            area_scale: float,
+            sw: float,
+            sh: float,
+            isw: float,
+            ish: float,
+            rx0: float,
+            ry0: float,
+            pad: int,
+            density: float,
             n_max: int,
-            code: wp.array(dtype=wp.int32),  # per texel: -1 (exact path) or the taps' pack_code
-            taps: wp.array(dtype=wp.vec4),  # first tap (u, v) and the step between taps along e1
-            steps: wp.array(dtype=wp.vec4),  # step along e2 and the weight of level l0 + 1 (multi-tap only)
-            offset: int,
+            code: wp.array(dtype=wp.int32),
+            start: wp.array(dtype=wp.vec2),
+            steps: wp.array(dtype=wp.vec4),
+            blend: wp.array(dtype=float),
         ):
-            # One thread per destination row: the fast path's footprint test and its taps, for
-            # `apply`. Everything here depends on the two layouts' shapes only, never on radiance.
-            r = wp.tid() + offset
-            y = r % h
-            f = r // h
-            texels = float(w * h)
-            vc = (float(y) + 0.5) / float(h)
-            cw = w + 1
-            area_scale = src_texels / texels
-            sw = float(chain.width[0])
-            sh = float(chain.height[0])
-            isw = 1.0 / sw
-            ish = 1.0 / sh
-            rx0 = float(chain.pad - 1) / sw
-            ry0 = float(chain.pad - 1) / sh
-            pad = chain.pad
+            # The plan of one destination row from its two corner rows (see `plan`).
             for x in range(w):
-                k = (f * (h + 1) + y) * cw + x
                 i = r * w + x
-                c00 = grid[k]
-                c10 = grid[k + 1]
-                c01 = grid[k + cw]
-                c11 = grid[k + cw + 1]
+                c00 = corners[top + x]
+                c10 = corners[top + x + 1]
+                c01 = corners[bot + x]
+                c11 = corners[bot + x + 1]
                 sf = int(c00[0])
                 ok = sf >= 0 and int(c10[0]) == sf and int(c01[0]) == sf and int(c11[0]) == sf
                 # The footprint as a parallelogram in source texels: centre p, edges a (along
@@ -297,7 +290,7 @@ def make_resample(src: str, dst: str):
                         # The reads' own spread already covers the footprint: one bilinear tap.
                         if px > -rx0 and px < 1.0 + rx0 and py > -ry0 and py < 1.0 + ry0:
                             cd = pack_code(sf, 1, 1, 0, 0)
-                            taps[i] = wp.vec4(px, py, 0.0, 0.0)
+                            start[i] = wp.vec2(px, py)
                     else:
                         e1x = float(1.0)
                         e1y = float(0.0)
@@ -341,7 +334,7 @@ def make_resample(src: str, dst: str):
                         if inside and n1 <= CODE_MAX_TAPS and n2 <= CODE_MAX_TAPS:
                             if n1 * n2 == 1 and l0 == 0 and lod == 0.0:
                                 cd = pack_code(sf, 1, 1, 0, 0)
-                                taps[i] = wp.vec4(px, py, 0.0, 0.0)
+                                start[i] = wp.vec2(px, py)
                             else:
                                 # chain_trilinear's level pair (level 0 alone for nearly every texel)
                                 tt = float(0.0)
@@ -361,9 +354,56 @@ def make_resample(src: str, dst: str):
                                 h1 = 0.5 * float(n1 - 1)
                                 h2 = 0.5 * float(n2 - 1)
                                 cd = pack_code(sf, n1, n2, l0, two)
-                                taps[i] = wp.vec4(px - h1 * d1x - h2 * d2x, py - h1 * d1y - h2 * d2y, d1x, d1y)
-                                steps[i] = wp.vec4(d2x, d2y, tt, 0.0)
+                                start[i] = wp.vec2(px - h1 * d1x - h2 * d2x, py - h1 * d1y - h2 * d2y)
+                                steps[i] = wp.vec4(d1x, d1y, d2x, d2y)
+                                blend[i] = tt
                 code[i] = cd
+
+        @wp.kernel(module="unique")
+        def plan(
+            chain: Chain,  # the source chain's shape (its data is not read)
+            scratch: wp.array(dtype=wp.vec3),  # two corner rows per band: bands * 2 * (w + 1)
+            src_texels: float,  # level-0 texels per unit (u, v) area of one source face: w * h
+            w: int,
+            h: int,
+            density: float,  # sub-samples per source texel side (2: half-texel spacing)
+            n_max: int,
+            band: int,  # destination rows per thread
+            code: wp.array(dtype=wp.int32),  # per texel: -1 (exact path) or the taps' pack_code
+            start: wp.array(dtype=wp.vec2),  # the first tap (u, v)
+            steps: wp.array(dtype=wp.vec4),  # steps between taps along e1 and e2 (multi-tap only)
+            blend: wp.array(dtype=float),  # weight of level l0 + 1 (multi-tap only)
+            offset: int,
+        ):
+            # One thread per band of destination rows of one face: the fast path's footprint
+            # test and its taps, for `apply`. The texel corners are mapped a row at a time into
+            # the band's two scratch rows (each corner once, and one row more per band), so the
+            # corner grid never goes through memory. Everything here depends on the two
+            # layouts' shapes only, never on radiance.
+            bnd = wp.tid() + offset
+            bands = (h + band - 1) // band
+            f = bnd // bands
+            y0 = (bnd % bands) * band
+            y1 = wp.min(y0 + band, h)
+            sbase = bnd * 2 * (w + 1)
+            corner_row(f, y0, w, h, scratch, sbase)
+            texels = float(w * h)
+            area_scale = src_texels / texels
+            sw = float(chain.width[0])
+            sh = float(chain.height[0])
+            isw = 1.0 / sw
+            ish = 1.0 / sh
+            rx0 = float(chain.pad - 1) / sw
+            ry0 = float(chain.pad - 1) / sh
+            pad = chain.pad
+            for y in range(y0, y1):
+                top = sbase + ((y - y0) % 2) * (w + 1)
+                bot = sbase + ((y - y0 + 1) % 2) * (w + 1)
+                corner_row(f, y + 1, w, h, scratch, bot)
+                r = f * h + y
+                vc = (float(y) + 0.5) / float(h)
+                plan_row(chain, scratch, top, bot, r, f, w, h, vc, area_scale, sw, sh, isw, ish, rx0, ry0, pad, density, n_max, code, start, steps, blend)
+
 
         @wp.kernel(module="unique")
         def apply(
@@ -374,8 +414,9 @@ def make_resample(src: str, dst: str):
             density: float,
             n_max: int,
             code: wp.array(dtype=wp.int32),  # plan()
-            taps: wp.array(dtype=wp.vec4),
+            start: wp.array(dtype=wp.vec2),
             steps: wp.array(dtype=wp.vec4),
+            blend: wp.array(dtype=float),
             todo: wp.array(dtype=wp.int32),  # texels to compute exactly, with the full box (refinement)
             omega: wp.array(dtype=float),  # destination texel solid angles
             out: wp.array(dtype=wp.vec3),
@@ -403,7 +444,7 @@ def make_resample(src: str, dst: str):
                     c = exact(chain, src_texels, w, h, density, n_max, 1, x, r % h, r // h)
                 else:
                     sf = cd & 7
-                    t0 = taps[i]
+                    t0 = start[i]
                     if cd == pack_code(sf, 1, 1, 0, 0):
                         c = tap_inside(chain.data, off0 + sf * fs0, row0, w0, h0, pad, t0[0], t0[1])
                     else:
@@ -412,7 +453,7 @@ def make_resample(src: str, dst: str):
                         l0 = (cd >> 19) & 31
                         two = (cd >> 24) & 1
                         t1 = steps[i]
-                        tt = t1[2]
+                        tt = blend[i]
                         wa = chain.width[l0]
                         ha = chain.height[l0]
                         ba = chain.offset[l0] + sf * (ha + 2 * pad) * (wa + 2 * pad)
@@ -422,8 +463,8 @@ def make_resample(src: str, dst: str):
                         bb = chain.offset[lb] + sf * (hb + 2 * pad) * (wb + 2 * pad)
                         acc = wp.vec3(0.0)
                         for j in range(n1):
-                            tx = t0[0] + float(j) * t0[2]
-                            ty = t0[1] + float(j) * t0[3]
+                            tx = t0[0] + float(j) * t1[0]
+                            ty = t0[1] + float(j) * t1[1]
                             for q in range(n2):
                                 # inside level l0's padding by plan's test, and so inside the
                                 # coarser level's too
@@ -431,8 +472,8 @@ def make_resample(src: str, dst: str):
                                 if two != 0:
                                     ct = ct * (1.0 - tt) + tap_inside(chain.data, bb, wb + 2 * pad, wb, hb, pad, tx, ty) * tt
                                 acc += ct
-                                tx += t1[0]
-                                ty += t1[1]
+                                tx += t1[2]
+                                ty += t1[3]
                         c = acc / float(n1 * n2)
                 out[i] = c
                 power[i] = omega[i] * (wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]))
@@ -471,7 +512,7 @@ def make_resample(src: str, dst: str):
                         qy = wp.clamp(int(q[2] * float(h)), 0, h - 1)
                         near[j] = (int(q[0]) * h + qy) * w + qx
 
-        return corners, plan, apply, ring
+        return plan, apply, ring
 
     return _memo(("resample", src, dst), build)
 
@@ -489,7 +530,7 @@ def make_fill(layout: str):
         @wp.kernel(module="unique")
         def fill(
             data: wp.array(dtype=wp.vec3),
-            valid: wp.array(dtype=float),
+            weight: wp.array(dtype=float),  # texel solid angles (bake.chain.level_weights): > 0 where valid
             base: int,
             faces: int,
             w: int,
@@ -515,7 +556,7 @@ def make_fill(layout: str):
                         break
                     xp = wp.where(n < pad, n, w + n)
                 i = r * wp_ + xp
-                if valid[base + i] > 0.0:
+                if weight[base + i] > 0.0:
                     continue
                 u = (float(xp - pad) + 0.5) / float(w)
                 fuv = from_dir(to_dir(f, u, v))
@@ -533,7 +574,7 @@ def make_fill(layout: str):
                     ty = wp.min(y0 + k // 2, h - 1)
                     wt = wp.where(k % 2 == 1, fx, 1.0 - fx) * wp.where(k // 2 == 1, fy, 1.0 - fy)
                     j = (sf * hp + ty + pad) * wp_ + tx + pad
-                    wt = wt * valid[base + j]
+                    wt = wt * wp.where(weight[base + j] > 0.0, 1.0, 0.0)
                     acc += wt * data[base + j]
                     wsum += wt
                 if wsum > 0.0:
@@ -550,7 +591,7 @@ def make_fill(layout: str):
                             tx = int(wp.round(x + (cx - x) * t))
                             ty = int(wp.round(y + (cy - y) * t))
                             j = (sf * hp + ty + pad) * wp_ + tx + pad
-                            if valid[base + j] > 0.0:
+                            if weight[base + j] > 0.0:
                                 data[base + i] = data[base + j]
                                 found = 1
 

@@ -211,7 +211,7 @@ def test_plan_cache_stays_within_its_budget(monkeypatch):
 
     env = smooth_env(h=32, w=64)
     clear_plans()
-    size_of = lambda n: 6 * n * n * 36  # noqa: E731 - bytes of a cube plan: int32 code, two vec4
+    size_of = lambda n: 6 * n * n * 32  # noqa: E731 - bytes of a cube plan: code, vec2, vec4, float
     monkeypatch.setattr(rs, "PLAN_CACHE_BYTES", size_of(16) + size_of(12))
     for n in (8, 12, 16):
         resample(env, "cube", n)

@@ -79,20 +79,21 @@ def level_weights(layout: str, faces: int, h: int, w: int, pad: int = PAD):
     return shapes, offsets, _warp_view(weight)
 
 
-def build_chain(env: EnvMap, max_levels=None, pad=PAD):
+def build_chain(env: EnvMap, max_levels=None, pad=PAD, weights=None):
     """Chain struct (with its backing arrays kept alive on it) for `env`.
 
     Level 0 is copied into its padded rectangle (numpy), each coarser level reduced from the
     one above it by a warp kernel on all cores (solid-angle-weighted 2x2 means in float32, with
     the cached `level_weights`; float64 twin: tests/reference mip_chain), then every level's
-    border filled from across its seams.
+    border filled from across its seams. `weights`: a future of level_weights for this shape
+    (being computed elsewhere while level 0 is copied), else they are got here.
     """
     wp = runtime.warp()
     from bake.kernels.chain import chain_reduce
     from bake.kernels.resample import make_fill
 
     f = env.faces
-    shapes, offsets, weight = level_weights(env.layout, f, env.height, env.width, pad)
+    shapes, offsets = level_layout(f, env.height, env.width, pad)
     if max_levels is not None:
         shapes, offsets = shapes[:max_levels], offsets[:max_levels]
     h, w = shapes[-1]
@@ -104,6 +105,7 @@ def build_chain(env: EnvMap, max_levels=None, pad=PAD):
     _copy_rows(level0[:, pad : pad + h, pad : pad + w], env.data)
     for border in (np.s_[:, :pad], np.s_[:, pad + h :], np.s_[:, pad : pad + h, :pad], np.s_[:, pad : pad + h, pad + w :]):
         level0[border] = 0.0
+    _, _, weight = weights.result() if weights is not None else level_weights(env.layout, f, env.height, env.width, pad)
     for l in range(1, len(shapes)):
         (h, w), (h2, w2) = shapes[l - 1], shapes[l]
         n = f * (h2 + 2 * pad)

@@ -134,11 +134,13 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
         shape = chain_shape(env.layout, env.faces, env.height, env.width)
         wp.load_module(plan_kernel.module, device="cpu")  # compile (or load) here, not in the thread
 
-        with ThreadPoolExecutor(max_workers=2) as pool:
+        with ThreadPoolExecutor(max_workers=3) as pool:
             job = pool.submit(cached_plan, env, to, size, density, n_max, shape.levels, lambda: make_plan(env, to, size, density, n_max, shape=shape))
-            weights = pool.submit(texel_weights, to, h, w)
-            ch = build_chain(env)
-            plan, omega = job.result(), weights.result()
+            omega_job = pool.submit(texel_weights, to, h, w)
+            # the chain's level weights while its level 0 is copied
+            weights = pool.submit(level_weights, env.layout, env.faces, env.height, env.width)
+            ch = build_chain(env, weights=weights)
+            plan, omega = job.result(), omega_job.result()
     out = empty(n, wp.vec3)
     texel_power = empty(n, float)
     src_texels = float(env.width * env.height)

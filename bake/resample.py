@@ -172,15 +172,21 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
     return EnvMap(to, data, dict(env.meta))
 
 
-def directions(layout: str, h: int, w: int) -> np.ndarray:
-    """Texel-centre directions (faces, h, w, 3) float32 of a layout."""
+def directions(layout: str, h: int, w: int, index=None) -> np.ndarray:
+    """Texel-centre directions, float32: (faces, h, w, 3) of a layout, or (K, 3) of the flat
+    texel indices `index` (face-major, then rows)."""
     wp = runtime.warp()
     from bake.kernels.resample import make_directions
 
     f = layouts.get(layout).faces
-    out = wp.zeros(f * h * w, dtype=wp.vec3, device="cpu")
-    runtime.launch_split(make_directions(layout), f * h * w, [w, h, out])
-    return out.numpy().reshape(f, h, w, 3)
+    if index is None:
+        n, idx = f * h * w, wp.zeros(0, dtype=wp.int32, device="cpu")
+    else:
+        index = np.ascontiguousarray(index, dtype=np.int32)
+        n, idx = len(index), wp.array(index, dtype=wp.int32, device="cpu")
+    out = wp.zeros(n, dtype=wp.vec3, device="cpu")
+    runtime.launch_split(make_directions(layout), n, [idx, w, h, out])
+    return out.numpy().reshape(f, h, w, 3) if index is None else out.numpy()
 
 
 def lookup(env_or_chain, layout: str, dirs: np.ndarray, lod: float = 0.0) -> np.ndarray:

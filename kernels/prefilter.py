@@ -289,23 +289,6 @@ def make_filtered(lobe: str, layout: str, taps: str = "bilinear", per_texel_lod:
 
 
 # ---------------------------------------------------------------------------- texel directions
-def make_texel_directions(layout: str):
-    """Texel-centre directions of the given flat texel indices (face-major, then rows)."""
-
-    def build():
-        to_dir = FUNCS[layout][0]
-
-        @wp.kernel(module="unique")
-        def texel_directions(index: wp.array(dtype=int), w: int, h: int, out: wp.array(dtype=wp.vec3)):
-            k = wp.tid()
-            i = index[k]
-            out[k] = to_dir(i // (w * h), (float(i % w) + 0.5) / float(w), (float((i // w) % h) + 0.5) / float(h))
-
-        return texel_directions
-
-    return _memo(("texel_directions", layout), build)
-
-
 # ---------------------------------------------------------------------------- exact convolution
 def make_exact(lobe: str, layout: str):
     """Exact convolution of one output level: every source texel weighted by W(n.l_j) omega_j."""

@@ -624,18 +624,22 @@ def make_lookup(layout: str):
 
 
 def make_directions(layout: str):
-    """Texel-centre directions of a layout (F, H, W) -> (F*H*W,) vec3."""
+    """Texel-centre directions of a layout (F, H, W): of every texel in order, or of the flat
+    texel indices `index` (face-major, then rows) when it is not empty."""
 
     def build():
         to_dir = FUNCS[layout][0]
 
         @wp.kernel(module="unique")
-        def directions(w: int, h: int, out: wp.array(dtype=wp.vec3), offset: int):
-            i = wp.tid() + offset
+        def directions(index: wp.array(dtype=wp.int32), w: int, h: int, out: wp.array(dtype=wp.vec3), offset: int):
+            k = wp.tid() + offset
+            i = k
+            if index.shape[0] > 0:
+                i = index[k]
             x = i % w
             y = (i // w) % h
             f = i // (w * h)
-            out[i] = to_dir(f, (float(x) + 0.5) / float(w), (float(y) + 0.5) / float(h))
+            out[k] = to_dir(f, (float(x) + 0.5) / float(w), (float(y) + 0.5) / float(h))
 
         return directions
 

@@ -544,15 +544,9 @@ def level_face_table(ch):
 
 def texel_directions(layout, h, w, index):
     """Texel-centre directions (K, 3) float32 of the flat texel indices `index` of a layout."""
-    wp = runtime.warp()
-    from bake.kernels.prefilter import make_texel_directions
+    from bake.resample import directions
 
-    index = np.ascontiguousarray(index, dtype=np.int32)
-    out = wp.zeros(len(index), dtype=wp.vec3, device="cpu")
-    if len(index):
-        wp.launch(make_texel_directions(layout), len(index), [wp.array(index, dtype=wp.int32, device="cpu"), w, h, out],
-                  device="cpu")
-    return out.numpy()
+    return directions(layout, h, w, index)
 
 
 def _directions64(layout, h, w):

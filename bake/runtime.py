@@ -98,44 +98,25 @@ def warp():
 
 
 def launch_split(kernel, n, inputs, threads=None):
-    """Launch `kernel` over n items as contiguous chunks, one per thread.
+    """Launch `kernel` over n items as contiguous chunks, a few per thread.
 
     The kernel's last argument must be an `int` offset added to `wp.tid()`; `inputs` holds all
     the other arguments. Each chunk writes disjoint outputs, so results are bit-identical for
-    any thread count.
+    any thread count. A few chunks per thread balance uneven work (sun pixels, pole rows) at
+    ~8 us a launch; more cost more than they balance (measured on the resampler).
     """
-    wp = warp()
-    if n <= 0:
-        return
-    threads = thread_count() if threads is None else max(1, threads)
-    # A few chunks per thread balance uneven work (sun pixels, pole rows) at ~8 us a launch.
-    chunks = min(n, threads * 4) if threads > 1 else 1
-    bounds = [n * i // chunks for i in range(chunks + 1)]
-    jobs = [(bounds[i], bounds[i + 1] - bounds[i]) for i in range(chunks) if bounds[i + 1] > bounds[i]]
-
-    def run(job):
-        start, count = job
-        wp.launch(kernel, dim=count, inputs=[*inputs, start], device="cpu")
-
-    if threads == 1 or len(jobs) == 1:
-        for job in jobs:
-            run(job)
-        return
-    # Load (compile or read from the cache) the module on this thread first, so the chunk
-    # threads do not race to compile it; then every chunk runs in the pool.
-    wp.load_module(kernel.module, device="cpu")
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        list(pool.map(run, jobs))
+    launch_many([(kernel, n, inputs, 1.0)], threads, chunks_per_thread=4)
 
 
-def launch_many(launches, threads=None):
+def launch_many(launches, threads=None, chunks_per_thread=8):
     """Run several independent launches on one pool: `launches` = [(kernel, n, inputs, cost)],
     cost = the work of one item (e.g. samples per texel), each kernel as in `launch_split`.
 
-    Each launch is cut into chunks of about equal work (a few per thread over the whole set),
-    and the chunks run largest first, so a launch of a few expensive items (the 1x1 level of a
-    chain) overlaps the others instead of leaving a core idle at the end of its own launch.
-    Every output element is still written by one chunk only: bit-identical for any thread count.
+    Each launch is cut into chunks of about equal work (`chunks_per_thread` per thread over the
+    whole set), and the chunks run largest first, so a launch of a few expensive items (the 1x1
+    level of a chain) overlaps the others instead of leaving a core idle at the end of its own
+    launch. Every output element is still written by one chunk only: bit-identical for any
+    thread count.
     """
     wp = warp()
     launches = [(k, n, inp, float(c)) for k, n, inp, c in launches if n > 0]
@@ -145,7 +126,7 @@ def launch_many(launches, threads=None):
             wp.launch(kernel, dim=n, inputs=[*inputs, 0], device="cpu")
         return
     total = sum(n * c for _, n, _, c in launches)
-    target = max(total / (threads * 8), 1e-30)
+    target = max(total / (threads * chunks_per_thread), 1e-30)
     jobs = []
     for kernel, n, inputs, cost in launches:
         chunks = int(min(n, max(1, round(n * cost / target))))
@@ -153,12 +134,17 @@ def launch_many(launches, threads=None):
         jobs += [((bounds[i + 1] - bounds[i]) * cost, kernel, inputs, bounds[i], bounds[i + 1] - bounds[i])
                  for i in range(chunks) if bounds[i + 1] > bounds[i]]
     jobs.sort(key=lambda j: -j[0])
-    for kernel in {id(k): k for k, _, _, _ in launches}.values():
-        wp.load_module(kernel.module, device="cpu")
 
     def run(job):
         _, kernel, inputs, start, count = job
         wp.launch(kernel, dim=count, inputs=[*inputs, start], device="cpu")
 
+    if len(jobs) == 1:
+        run(jobs[0])
+        return
+    # Load (compile or read from the cache) each module on this thread first, so the chunk
+    # threads do not race to compile it; then every chunk runs in the pool.
+    for kernel in {id(k): k for k, _, _, _ in launches}.values():
+        wp.load_module(kernel.module, device="cpu")
     with ThreadPoolExecutor(max_workers=threads) as pool:
         list(pool.map(run, jobs))

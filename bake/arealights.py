@@ -47,6 +47,7 @@ import time
 import numpy as np
 
 from bake.brdf import roughness_to_alpha
+from bake.report.common import read_bilinear
 
 PI = np.pi
 # GGX width floor: the roughness axis of the configurations starts at 0.03 (alpha 9e-4), so this only
@@ -661,33 +662,32 @@ def ltc_table(size=64):
 
 
 def ltc_lookup(ltc1, ltc2, roughness, nov):
-    """Bilinear, clamp-to-edge lookup at uv = (roughness, sqrt(1 - n.v)) with nodes on texel centres
-    (bake.products.ltc conventions): normalised Minv (C, 3, 3) and E (C,)."""
-    n = ltc1.shape[0]
-    fa = np.clip(np.asarray(roughness, np.float64), 0.0, 1.0) * (n - 1)
-    ft = np.sqrt(np.clip(1.0 - np.asarray(nov, np.float64), 0.0, 1.0)) * (n - 1)
-    a0 = np.clip(np.floor(fa).astype(int), 0, n - 2)
-    t0 = np.clip(np.floor(ft).astype(int), 0, n - 2)
-    wa = (fa - a0)[:, None]
-    wt = (ft - t0)[:, None]
-
-    def bil(tab):
-        return ((1 - wt) * ((1 - wa) * tab[t0, a0] + wa * tab[t0, a0 + 1])
-                + wt * ((1 - wa) * tab[t0 + 1, a0] + wa * tab[t0 + 1, a0 + 1]))
-
+    """(Minv, E) read from bake's LTC tables (bake.products.ltc conventions): bilinear, clamp-to-edge,
+    at (u, v) = (roughness, sqrt(1 - n.v)) with the texels on the nodes a / (N - 1), t / (N - 1)
+    (bake.report.common.read_bilinear, "node_aligned": the texel weights of the shader's
+    uv * (N - 1) / N + 0.5 / N). Arrays of any (same) shape S -> normalised Minv S + (3, 3), E S."""
     from bake.products.ltc import unpack_ltc1
 
-    return unpack_ltc1(bil(ltc1)), bil(ltc2)[:, 0]
+    u = np.asarray(roughness, np.float64)
+    v = np.sqrt(np.maximum(1.0 - np.asarray(nov, np.float64), 0.0))
+    return (unpack_ltc1(read_bilinear(ltc1, u, v, addressing="node_aligned")),
+            read_bilinear(ltc2, u, v, addressing="node_aligned")[..., 0])
+
+
+def ltc_shade(Minv, E, verts):
+    """Heitz et al. 2016: E int_P D_LTC = E (1/2 pi) edge sum of the horizon-clipped Minv P, for
+    polygons (C, K, 3) ordered for a positive edge sum (see edge_sum), Minv (C, 3, 3), E (C,)."""
+    p = np.einsum("cij,ckj->cki", Minv, np.asarray(verts, np.float64))
+    slots, mask = clip_horizon(p)
+    return E * edge_sum(slots, mask)
 
 
 def polygon_ltc(light, nov, alpha, size=64):
-    """Heitz et al. 2016: vertices -> Minv p, horizon clip, edge sum, times the magnitude E (F = 1)."""
+    """The polygon lights shaded by LTC with bake's `size` table, looked up at roughness sqrt(alpha)."""
     ltc1, ltc2, _ = ltc_table(size)
     roughness = np.sqrt(np.asarray(alpha, np.float64))
     Minv, E = ltc_lookup(ltc1, ltc2, roughness, nov)
-    p = np.einsum("cij,ckj->cki", Minv, np.asarray(light["verts"], np.float64))
-    slots, mask = clip_horizon(p)
-    return E * edge_sum(slots, mask)
+    return ltc_shade(Minv, E, light["verts"])
 
 
 # name, light, brdf, function, formula (for the report)

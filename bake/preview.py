@@ -63,6 +63,7 @@ from bake import runtime
 from bake.brdf import roughness_to_alpha
 from bake.envmap import EnvMap
 from bake.errors import ConfigError
+from bake.report.common import read_bilinear as sample_dfg  # texel centres, clamp-to-edge: (table, n.v, roughness)
 
 DEFAULT_SIZE = 48  # sphere cell side in pixels
 DEFAULT_COLUMNS = 8
@@ -187,19 +188,6 @@ def _lookup(env_or_chain, layout, dirs):
     from bake.resample import lookup
 
     return lookup(env_or_chain, layout, np.ascontiguousarray(dirs, np.float32), 0.0).astype(np.float64)
-
-
-def sample_dfg(table, nov, roughness):
-    """Bilinear read of a (N, N, C) DFG table at (u = n.v, v = roughness), texel centres, clamp to
-    edge (the shader's `texture(dfg, vec2(NoV, roughness))`)."""
-    N = table.shape[0]
-    x = np.clip(np.asarray(nov, np.float64) * N - 0.5, 0.0, N - 1.0)
-    y = np.clip(np.asarray(roughness, np.float64) * N - 0.5, 0.0, N - 1.0)
-    x0 = np.minimum(np.floor(x).astype(np.int64), N - 2)
-    y0 = np.minimum(np.floor(y).astype(np.int64), N - 2)
-    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    t = table.astype(np.float64)
-    return ((t[y0, x0] * (1 - fx) + t[y0, x0 + 1] * fx) * (1 - fy) + (t[y0 + 1, x0] * (1 - fx) + t[y0 + 1, x0 + 1] * fx) * fy)
 
 
 def read_chain(chain, R, roughness):

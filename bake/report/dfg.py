@@ -17,7 +17,7 @@ Time: wall seconds of dfg.build(size, samples, "single"), best of N.
 import numpy as np
 
 from bake.products import dfg
-from bake.report.common import REPEATS, best_of, pareto, setting
+from bake.report.common import REPEATS, best_of, pareto, read_bilinear, setting
 
 # (size, samples) settings; DEFAULT_SIZE (128) carries the presets in "full"
 SAMPLE_LADDER = {"small": (48, 192, 768, 3072, 12288), "full": (48, 192, 768, 3072, 12288)}
@@ -31,22 +31,9 @@ CHECK_SAMPLES = 3 * 96 * 96
 
 
 def bilinear(table, u, v):
-    """Read table (rows = v, cols = u, C) at u, v in [0, 1] (outer product grid) with texel-centre
-    bilinear filtering and clamp-to-edge, as a GPU does: -> (len(v), len(u), C)."""
-    n_v, n_u = table.shape[:2]
-
-    def taps(x, n):
-        f = np.clip(np.asarray(x, np.float64) * n - 0.5, 0.0, n - 1.0)
-        i0 = np.minimum(np.floor(f).astype(int), n - 1)
-        i1 = np.minimum(i0 + 1, n - 1)
-        return i0, i1, f - i0
-
-    u0, u1, fu = taps(u, n_u)
-    v0, v1, fv = taps(v, n_v)
-    t = np.asarray(table, np.float64)
-    top = t[v0][:, u0] * (1 - fu)[None, :, None] + t[v0][:, u1] * fu[None, :, None]
-    bot = t[v1][:, u0] * (1 - fu)[None, :, None] + t[v1][:, u1] * fu[None, :, None]
-    return top * (1 - fv)[:, None, None] + bot * fv[:, None, None]
+    """The table (rows = v, cols = u, C) read as a GPU does (texel centres, bilinear, clamp-to-edge:
+    bake.report.common.read_bilinear) on the outer-product grid of u and v: -> (len(v), len(u), C)."""
+    return read_bilinear(table, np.asarray(u, np.float64)[None, :], np.asarray(v, np.float64)[:, None])
 
 
 def _subset(n, size):

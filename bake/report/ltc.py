@@ -1,9 +1,10 @@
 """LTC sweep: table size (bake.products.ltc.build) against brute-force shading of square lights.
 
 For every probe (roughness, n.v), off the grid of every table, QUADS square lights around the
-lobe are shaded (1) by the LTC read from the table as a shader reads it (bilinear at
-uv = (roughness, sqrt(1 - n.v)) * (N - 1) / N + 0.5 / N on ltc_1's four entries and ltc_2's E)
-and (2) by brute-force integration of the GGX f n.l over the polygon (bake/report/polygon.py).
+lobe are shaded (1) by the LTC read from the table as a shader reads it (bake.arealights.ltc_lookup:
+bilinear on ltc_1's four entries and ltc_2's E with the texel weights of the shader's
+uv = (roughness, sqrt(1 - n.v)) * (N - 1) / N + 0.5 / N; bake.arealights.ltc_shade) and (2) by
+brute-force integration of the GGX f n.l over the polygon (bake/report/polygon.py).
 Error: relative |LTC - brute force| / brute force per light (lights whose brute-force value is
 below MIN_SHARE of E are dropped: their relative error means nothing); median (headline), 90th
 percentile and max. The error holds the LTC model's own error (the floor a large table tends to)
@@ -12,11 +13,11 @@ plus the interpolation error of the table size. Time: wall seconds of ltc.build(
 
 import numpy as np
 
+from bake import arealights
 from bake.brdf import roughness_to_alpha
 from bake.products import ltc
 from bake.report import polygon
 from bake.report.common import REPEATS, best_of, pareto, setting
-from bake.report.dfg import bilinear
 
 SIZES = {"small": (4, 8, 16), "full": (8, 16, 32, 64)}
 # probe roughness / n.v: off every table's nodes
@@ -25,16 +26,6 @@ ROUGH_SPLIT = 0.3  # errors are also given below / above this roughness (size ma
 NOV = {"small": (0.93, 0.61, 0.27), "full": (0.97, 0.83, 0.61, 0.43, 0.27, 0.17)}
 QUADS = {"small": 4, "full": 8}
 MIN_SHARE = 1e-3
-
-
-def lookup(ltc1, ltc2, roughness, nov):
-    """(Minv, E) at (roughness, n.v) read bilinearly from N x N tables (rows t, columns a)."""
-    n = ltc1.shape[0]
-    u = (roughness * (n - 1) + 0.5) / n
-    v = (np.sqrt(max(0.0, 1.0 - nov)) * (n - 1) + 0.5) / n
-    t1 = bilinear(ltc1, [u], [v])[0, 0]
-    t2 = bilinear(ltc2, [u], [v])[0, 0]
-    return ltc.unpack_ltc1(t1), float(t2[0])
 
 
 CHECK_EVERY = 3  # the brute force's convergence is checked on every third light (2x panels each way)
@@ -69,11 +60,9 @@ def sweep(size="small"):
     rows = []
     for s in SIZES[size]:
         secs, (l1, l2, meta, _) = best_of(lambda: ltc.build(s), reps)
-        rel = []
-        for r, c, q, bf, _ in kept:
-            Minv, E = lookup(l1, l2, r, c)
-            rel.append(abs(polygon.ltc_shade(Minv, E, q) - bf) / bf)
-        rel = np.array(rel)
+        Minv, E = arealights.ltc_lookup(l1, l2, [x[0] for x in kept], [x[1] for x in kept])
+        bf = np.array([x[3] for x in kept])
+        rel = np.abs(arealights.ltc_shade(Minv, E, np.array([x[2] for x in kept])) - bf) / bf
         low = np.array([x[0] < ROUGH_SPLIT for x in kept])
         err = {"value": float(np.median(rel)), "median": float(np.median(rel)), "p90": float(np.percentile(rel, 90)),
                "max": float(rel.max()), f"median_r<{ROUGH_SPLIT}": float(np.median(rel[low])),

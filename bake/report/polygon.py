@@ -1,5 +1,6 @@
-"""Polygon lights for the LTC report: brute-force GGX shading of a planar polygon, and the LTC
-shading of the same polygon from a table read as a shader reads it.
+"""Polygon lights for the LTC report: brute-force GGX shading of a planar polygon, and the square
+lights it is measured on. The GGX integrand, the horizon clip and the LTC shading are
+bake.arealights' (ggx_fcos, clip_horizon, ltc_shade / ltc_lookup), kept there once.
 
 Frame: n = +z, v = (sin theta_v, 0, cos theta_v). A polygon is (K, 3) planar, convex, vertices
 relative to the shading point.
@@ -13,14 +14,16 @@ PANELS x PANELS panels (more for narrow lobes, `panels_for`) of ORDER x ORDER no
 polygon (it vanishes linearly at the horizon), so the rule converges fast; `brute_force` returns
 the value at (panels, order) and the report states its difference at 2 x panels.
 
-LTC: spec = E * int_P D_LTC (Heitz et al. 2016): vertices -> Minv p, clipped to z >= 0, the
-closed-form edge sum of the clamped cosine / (2 pi) (Arvo 1995), taken as |.| (the polygons here
-are convex, so the sign only says the winding).
+LTC (bake.arealights.ltc_shade): spec = E * int_P D_LTC (Heitz et al. 2016): vertices -> Minv p,
+clipped to z >= 0, the closed-form edge sum of the clamped cosine / (2 pi) (Arvo 1995). `quads`
+orders its vertices for a positive edge sum ((q1 - q0) x (q2 - q0) = 4 half^2 c points away from
+the shading point), and Minv (det > 0) keeps that order.
 """
 
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
+from bake import arealights
 from bake.brdf import roughness_to_alpha
 
 PANELS = 16
@@ -33,36 +36,16 @@ ALPHA_MIN = 1e-5  # the LTC tables' floor (bake.products.ltc.axes)
 
 
 def ggx_fcos(l, nov, alpha):
-    """f(v, l) n.l for unit l (..., 3): GGX D, height-correlated Smith G2, F = 1; 0 below n."""
-    v = np.array([np.sqrt(max(0.0, 1.0 - nov * nov)), 0.0, nov])
-    nol = l[..., 2]
-    h = l + v
-    h /= np.linalg.norm(h, axis=-1, keepdims=True)
-    noh = h[..., 2]
-    a2 = alpha * alpha
-    d = a2 / (np.pi * (noh * noh * (a2 - 1.0) + 1.0) ** 2)
-
-    def lam(c):
-        c = np.maximum(c, 1e-300)
-        return 0.5 * (np.sqrt(1.0 + a2 * (1.0 - c * c) / (c * c)) - 1.0)
-
-    g2 = 1.0 / (1.0 + lam(nov) + lam(nol))
-    return np.where(nol > 0.0, d * g2 / (4.0 * nov), 0.0)
+    """f(v, l) n.l for unit l (..., 3) at v = (sin theta_v, 0, n.v): bake.arealights.ggx_fcos (GGX D,
+    height-correlated Smith G2, F = 1; 0 below n) with the view given by n.v."""
+    return arealights.ggx_fcos(arealights.view_dir(nov), l, alpha)
 
 
 def clip_to_horizon(poly):
-    """Sutherland-Hodgman clip of a polygon (K, 3) to z >= 0."""
-    out = []
-    k = len(poly)
-    for i in range(k):
-        a, b = poly[i], poly[(i + 1) % k]
-        if a[2] >= 0.0:
-            out.append(a)
-        if (a[2] >= 0.0) != (b[2] >= 0.0):
-            p = a + (a[2] / (a[2] - b[2])) * (b - a)
-            p[2] = 0.0
-            out.append(p)
-    return np.array(out, np.float64).reshape(-1, 3)
+    """The part of a polygon (K, 3) with z >= 0, its vertices in order (bake.arealights.clip_horizon
+    of one polygon, compacted)."""
+    slots, mask = arealights.clip_horizon(np.asarray(poly, np.float64)[None])
+    return slots[0][mask[0]]
 
 
 def _duffy_rule(panels, order):
@@ -103,25 +86,6 @@ def brute_force(poly, nov, roughness, panels=None, order=ORDER):
         dl = np.abs(x @ n_p) / r**3
         total += float(np.sum(ggx_fcos(l, nov, alpha) * dl * area2 * S * W))
     return total
-
-
-def cosine_polygon(poly):
-    """int_P max(cos, 0) / pi dl: clipped edge sum / (2 pi), |.|."""
-    p = clip_to_horizon(np.asarray(poly, np.float64))
-    if len(p) < 3:
-        return 0.0
-    p = p / np.linalg.norm(p, axis=1, keepdims=True)
-    q = np.roll(p, -1, axis=0)
-    c = np.cross(p, q)
-    s = np.linalg.norm(c, axis=1)
-    ang = np.arctan2(s, np.sum(p * q, axis=1))
-    ok = s > 0.0
-    return abs(float(np.sum(np.where(ok, ang * c[:, 2] / np.where(ok, s, 1.0), 0.0))) / (2.0 * np.pi))
-
-
-def ltc_shade(Minv, E, poly):
-    """E * int_P D_LTC = E * cosine_polygon(Minv P)."""
-    return float(E) * cosine_polygon(np.asarray(poly, np.float64) @ np.asarray(Minv, np.float64).T)
 
 
 def quads(nov, roughness, count, seed):

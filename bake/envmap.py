@@ -7,6 +7,26 @@ import numpy as np
 from bake import layouts
 
 
+# CIE Y of one unit of each primary of a working space: the Y row of its RGB -> XYZ matrix, keyed
+# by the working-space names bake.ingest records in EnvMap.meta["working_space"]. Rec. 709
+# (sRGB primaries, D65): ITU-R BT.709; ACEScg (AP1 primaries, ACES white): Academy S-2014-004.
+# tests/test_ingest_cli.py checks the ACEScg row against OpenColorIO's own conversion.
+REC709 = "Linear Rec.709 (sRGB)"
+LUMA = {
+    REC709: np.array([0.2126, 0.7152, 0.0722]),
+    "ACEScg": np.array([0.2722287168, 0.6740817658, 0.0536895174]),
+}
+
+
+def luma_weights(meta=None):
+    """Luminance weights of the working space named in `meta` (an EnvMap's; Rec. 709 when it
+    names none)."""
+    name = (meta or {}).get("working_space", REC709)
+    if name not in LUMA:
+        raise ValueError(f"no luminance weights for working space {name!r} (expected one of {', '.join(LUMA)})")
+    return LUMA[name]
+
+
 @dataclass
 class EnvMap:
     layout: str
@@ -35,6 +55,10 @@ class EnvMap:
         """Exact solid angle of every texel, (faces, h, w) float64 (zero outside a disk)."""
         return layouts.get(self.layout).texel_solid_angle(self.height, self.width)
 
+    def luma(self):
+        """Luminance weights (3,) float64 of this map's working space (luma_weights)."""
+        return luma_weights(self.meta)
+
     def mean_radiance(self):
         """Solid-angle-weighted mean radiance over the sphere, float64 RGB."""
         omega = self.solid_angles()
@@ -43,7 +67,8 @@ class EnvMap:
     def stats(self):
         omega = self.solid_angles()
         valid = omega > 0
-        lum = self.data[..., 0] * 0.2126 + self.data[..., 1] * 0.7152 + self.data[..., 2] * 0.0722
+        wr, wg, wb = (float(c) for c in self.luma())
+        lum = self.data[..., 0] * wr + self.data[..., 1] * wg + self.data[..., 2] * wb
         lv = lum[valid]
         pos = lv[lv > 0]
         return {

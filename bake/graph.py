@@ -277,13 +277,14 @@ def _load_npz(folder):
         return {k: z[k] for k in z.files}
 
 
-def _mean_error(levels, mean_in):
-    """Relative change of the sphere-mean radiance per level: a normalised, rotation-invariant lobe
-    (and a resampling) preserves it, so any change is error."""
-    ref = float(np.dot(mean_in, [0.2126, 0.7152, 0.0722]))
+def _mean_error(levels, source):
+    """Relative change of the sphere-mean luminance per level from the source's: a normalised,
+    rotation-invariant lobe (and a resampling) preserves it, so any change is error."""
+    luma = source.luma()
+    ref = float(np.dot(source.mean_radiance(), luma))
     out = []
     for env in levels:
-        m = float(np.dot(env.mean_radiance(), [0.2126, 0.7152, 0.0722]))
+        m = float(np.dot(env.mean_radiance(), luma))
         out.append(round(abs(m - ref) / ref, 6) if ref > 0 else 0.0)
     return out
 
@@ -299,7 +300,7 @@ def compute_product(node, env, folder):
         out = resample(env, layout, s["size"])
         _save_npz(folder, {"data": out.data})
         meta = {"layout": layout, "to": s["to"], "size": s["size"]}
-        error = {"metric": "relative change of the sphere-mean luminance", "value": _mean_error([out], env.mean_radiance())[0]}
+        error = {"metric": "relative change of the sphere-mean luminance", "value": _mean_error([out], env)[0]}
     elif node.kind == "specular":
         from bake.products import specular as sp
 
@@ -316,7 +317,7 @@ def compute_product(node, env, folder):
                            "sh": np.asarray(sh_project(env, 2, sp.SH_FRAME), np.float64)})
         meta = {**chain.meta(), "first_mip": k, "full_sizes": full}
         error = {"metric": "relative change of the sphere-mean luminance per level (a normalised lobe preserves it)",
-                 "values": _mean_error(chain.levels, env.mean_radiance())}
+                 "values": _mean_error(chain.levels, env)}
     elif node.kind == "irradiance":
         from bake.products import irradiance as P
 

@@ -83,6 +83,32 @@ def test_acescg_working_space(tmp_path):
     np.testing.assert_allclose(env.data[0, 0, 0], [0.6131, 0.0701, 0.0206], atol=2e-3)
 
 
+def test_luminance_follows_the_working_space(tmp_path):
+    """Luminance is a property of the light, not of the RGB basis: the three Rec. 709 primaries,
+    white and a muted colour brought into ACEScg by OpenColorIO have, under ACEScg's weights
+    (bake.envmap LUMA), the luminance Rec. 709's weights give them. OCIO adapts D65 to ACES's
+    white with a chromatic adaptation, which keeps Y of the white exactly (1e-5: float32) and of
+    other colours only nearly: 2e-3 relative for the muted colour, 5e-3 absolute for the
+    saturated primaries (measured 3.5e-3 for blue). Rec. 709's weights on the ACEScg data would
+    miss the red primary by 0.03."""
+    from bake.envmap import LUMA, REC709
+
+    assert set(LUMA) == set(ingest.WORKING_SPACES.values())
+    px = np.zeros((8, 16, 3), np.float32)
+    colours = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1], [0.3, 0.5, 0.2]], np.float32)
+    for i, c in enumerate(colours):
+        px[:, i] = c
+    path, _ = latlong_file(tmp_path, value=px, h=8)
+    rec, aces = ingest.load(path), ingest.load(path, working="acescg")
+    assert aces.meta["working_space"] == "ACEScg"
+    y_rec = rec.data[0, 0, : len(colours)] @ rec.luma()
+    y_aces = aces.data[0, 0, : len(colours)] @ aces.luma()
+    np.testing.assert_allclose(y_rec, colours @ LUMA[REC709], atol=1e-6)
+    np.testing.assert_allclose(y_aces[3], 1.0, atol=1e-5)
+    np.testing.assert_allclose(y_aces[4], y_rec[4], rtol=2e-3)
+    np.testing.assert_allclose(y_aces[:3], y_rec[:3], atol=5e-3)
+
+
 def test_nonfinite_policy(tmp_path):
     px = np.ones((8, 16, 3), np.float32)
     px[2, 3, 1] = np.nan

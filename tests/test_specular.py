@@ -297,7 +297,7 @@ def test_seam_jumps_no_larger_than_interior_differences():
         if n < 4:
             continue
         pairs, cross, ang = _face_grid_pairs(n)
-        lum = env.data.reshape(-1, 3) @ S.LUMA
+        lum = env.data.reshape(-1, 3) @ env.luma()
         # differences per radian, so the seams' shorter / longer texel spacings compare fairly
         grad = np.abs(lum[pairs[:, 0]] - lum[pairs[:, 1]]) / ang
         assert grad[cross].max() <= 1.1 * grad[~cross].max(), f"level {lev}: seam {grad[cross].max():.4g} vs interior {grad[~cross].max():.4g}"

@@ -689,12 +689,10 @@ def fit_hemisphere(ctx: Context):
     return Fitted("hemisphere", data, lambda n: basis(n) @ c)
 
 
-LUMA = np.array([0.2126, 0.7152, 0.0722])
-
-
 def fit_ahd(ctx: Context):
     L1 = ctx.sh(1)
-    v_frame = np.array([L1[3] @ LUMA, L1[1] @ LUMA, L1[2] @ LUMA])  # (x, y, z) from (L11, L1-1, L10)
+    luma = ctx.env.luma()
+    v_frame = np.array([L1[3] @ luma, L1[1] @ luma, L1[2] @ luma])  # (x, y, z) from (L11, L1-1, L10)
     v = v_frame @ ctx.M  # to world
     nv = np.linalg.norm(v)
     direction = v / nv if nv > 0 else np.array([0.0, 1.0, 0.0])  # no gradient: any direction fits

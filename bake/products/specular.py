@@ -81,7 +81,6 @@ CHARLIE_ALPHA_MIN = 0.1
 LIGHT_KAPPA = 16.0
 MAX_LIGHTS = 64
 LIGHT_MIN_TEXELS = 4.0
-LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance
 
 # Below this alpha the texel-size term of a sample's lod is taken once per output texel (at n)
 # instead of at each sample's direction: the lobe is too narrow for the term to change across it,
@@ -270,7 +269,7 @@ def split_lights(src: EnvMap, kappa=None, max_lights=None):
     max_lights = MAX_LIGHTS if max_lights is None else max_lights
     data = src.data.astype(np.float64)
     omega = src.solid_angles()
-    lum = data @ LUMA
+    lum = data @ src.luma()
     mean = float(np.sum(lum * omega) / omega.sum())
     flat = lum.ravel()
     thresh = kappa * mean

@@ -5,7 +5,7 @@ import io
 
 import numpy as np
 
-LUMA = np.array([0.2126, 0.7152, 0.0722])
+from bake.envmap import LUMA, REC709
 
 
 def _plt():
@@ -75,8 +75,8 @@ def panels(rows, title):
     for (label, ref, baked), ax in zip(rows, axes):
         ref = np.asarray(ref, np.float64)
         baked = np.asarray(baked, np.float64)
-        mean = max(float((ref @ LUMA).mean()), 1e-30)
-        err = np.abs((baked - ref) @ LUMA) / mean
+        mean = max(float((ref @ LUMA[REC709]).mean()), 1e-30)
+        err = np.abs((baked - ref) @ LUMA[REC709]) / mean
         ax[0].imshow(_display(ref, mean))
         ax[0].set_title("reference", fontsize=9)
         ax[1].imshow(_display(baked, mean))

@@ -675,8 +675,8 @@ def ltc_lookup(ltc1, ltc2, roughness, nov):
 
 
 def ltc_shade(Minv, E, verts):
-    """Heitz et al. 2016: E int_P D_LTC = E (1/2 pi) edge sum of the horizon-clipped Minv P, for
-    polygons (C, K, 3) ordered for a positive edge sum (see edge_sum), Minv (C, 3, 3), E (C,)."""
+    """Heitz et al. 2016: E int_P D_LTC = E edge_sum(horizon-clipped Minv P) for polygons (C, K, 3)
+    ordered for a positive edge sum (see edge_sum), Minv (C, 3, 3) (det > 0 keeps the order), E (C,)."""
     p = np.einsum("cij,ckj->cki", Minv, np.asarray(verts, np.float64))
     slots, mask = clip_horizon(p)
     return E * edge_sum(slots, mask)

@@ -92,8 +92,7 @@ def quads(nov, roughness, count, seed):
     """`count` square lights (tangent to the unit sphere at their centre) of many sizes and
     orientations around the GGX lobe's mirror direction; some straddle the horizon."""
     rng = np.random.default_rng(seed)
-    sv = np.sqrt(max(0.0, 1.0 - nov * nov))
-    mirror = np.array([-sv, 0.0, nov])
+    mirror = arealights.mirror_dir(nov)
     alpha = max(float(roughness_to_alpha(roughness)), ALPHA_MIN)
     out = []
     for _ in range(count):

@@ -24,7 +24,7 @@ def empty(n, dtype):
     a conversion writes ~70 MB of fresh chain, corner grid and output."""
     wp = runtime.warp()
     width = {wp.vec2: 2, wp.vec3: 3, wp.vec4: 4}.get(dtype, 1)
-    np_dtype = np.int32 if dtype == wp.int32 else np.float32
+    np_dtype = {wp.int32: np.int32, wp.float64: np.float64}.get(dtype, np.float32)
     a = np.empty((n, width) if width > 1 else n, np_dtype)
     return wp.array(a, dtype=dtype, device="cpu", copy=False)
 

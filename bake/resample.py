@@ -142,16 +142,25 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
             ch = build_chain(env, weights=weights)
             plan, omega = job.result(), omega_job.result()
     out = empty(n, wp.vec3)
-    texel_power = empty(n, float)
+    rows = lay.faces * h
+    row_power, row_max = empty(rows, wp.float64), empty(rows, float)
     src_texels = float(env.width * env.height)
     everything = wp.zeros(0, dtype=wp.int32, device="cpu")
     common = [ch, src_texels, w, h, float(density), int(n_max), *plan.args()]
-    runtime.launch_split(kernel, lay.faces * h, [*common, everything, omega, out, texel_power])
+    runtime.launch_split(kernel, rows, [*common, everything, omega, out, row_power, row_max])
     if refine and density < REFINE_DENSITY:
-        power = texel_power.numpy()
-        # hot: a large share of the total, and well above the average texel (a sun, not a sky)
-        total = power.sum(dtype=np.float64)
-        hot = np.nonzero(power > max(REFINE_SHARE * total, REFINE_CONTRAST * total / n))[0].astype(np.int32)
+        # hot: a large share of the total, and well above the average texel (a sun, not a sky);
+        # only the rows whose largest texel passes are looked at texel by texel, with the
+        # kernel's float32 expression
+        total = row_power.numpy().sum()
+        limit = max(REFINE_SHARE * total, REFINE_CONTRAST * total / n)
+        cand = np.nonzero(row_max.numpy() > limit)[0]
+        hot = np.zeros(0, np.int32)
+        if cand.size:
+            c = out.numpy().reshape(rows, w, 3)[cand]
+            power = omega.numpy().reshape(rows, w)[cand] * ((np.abs(c[..., 0]) + np.abs(c[..., 1])) + np.abs(c[..., 2]))
+            ri, xi = np.nonzero(power > limit)
+            hot = (cand[ri] * w + xi).astype(np.int32)
         if hot.size:
             # with the texels around them whose reads reach the same source texels, so that the
             # hot source texels are summed by tiling box filters only
@@ -167,7 +176,7 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
             if dens > density:
                 todo = wp.array(hot, dtype=wp.int32, device="cpu")
                 refined = [ch, src_texels, w, h, float(dens), REFINE_N_MAX, *plan.args()]
-                runtime.launch_split(kernel, int(hot.size), [*refined, todo, omega, out, texel_power])
+                runtime.launch_split(kernel, int(hot.size), [*refined, todo, omega, out, row_power, row_max])
     data = out.numpy().reshape(lay.faces, h, w, 3)
     return EnvMap(to, data, dict(env.meta))
 

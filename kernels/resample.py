@@ -420,7 +420,8 @@ def make_resample(src: str, dst: str):
             todo: wp.array(dtype=wp.int32),  # texels to compute exactly, with the full box (refinement)
             omega: wp.array(dtype=float),  # destination texel solid angles
             out: wp.array(dtype=wp.vec3),
-            power: wp.array(dtype=float),  # omega |r + g + b| per texel (main pass only)
+            row_power: wp.array(dtype=wp.float64),  # per row: the sum of omega |r + g + b| (main pass only)
+            row_max: wp.array(dtype=float),  # per row: the largest texel's omega |r + g + b|
             offset: int,
         ):
             if todo.shape[0] > 0:
@@ -429,6 +430,8 @@ def make_resample(src: str, dst: str):
                 return
             # One thread per destination row.
             r = wp.tid() + offset
+            psum = wp.float64(0.0)
+            pmax = float(0.0)
             # level-0 addressing, hoisted out of the taps
             pad = chain.pad
             w0 = chain.width[0]
@@ -476,7 +479,11 @@ def make_resample(src: str, dst: str):
                                 ty += t1[3]
                         c = acc / float(n1 * n2)
                 out[i] = c
-                power[i] = omega[i] * (wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]))
+                pw = omega[i] * (wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]))
+                psum += wp.float64(pw)
+                pmax = wp.max(pmax, pw)
+            row_power[r] = psum
+            row_max[r] = pmax
 
         @wp.kernel(module="unique")
         def ring(

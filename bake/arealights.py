@@ -47,7 +47,8 @@ import time
 import numpy as np
 
 from bake.brdf import roughness_to_alpha
-from bake.report.common import read_bilinear
+from bake.lut import read_bilinear
+from bake.products.specular import hammersley
 
 PI = np.pi
 # GGX width floor: the roughness axis of the configurations starts at 0.03 (alpha 9e-4), so this only
@@ -233,20 +234,13 @@ def polygon_form_factor(poly):
 
 
 def sphere_irradiance_exact(cos_theta, sin_sigma):
-    """E / L of a sphere whose centre is at cos(theta) from n and subtends sin(sigma): pi sin^2 sigma
-    cos theta when fully above the horizon, else Snyder 1996's horizon-clipped form (in the
-    arrangement of Lagarde & de Rousiers 2014, "Moving Frostbite to PBR", listing 7)."""
-    z = np.asarray(cos_theta, np.float64)
+    """E / L of a sphere whose centre is at cos(theta) from n and subtends sin(sigma):
+    bake.products.ltc.cap_irradiance (pi sin^2 sigma cos theta when fully above the horizon, else
+    Snyder's horizon-clipped form)."""
+    from bake.products.ltc import cap_irradiance
+
     s = np.asarray(sin_sigma, np.float64)
-    l2 = s * s
-    full = z * z >= l2
-    sin_t = np.sqrt(np.maximum(1.0 - z * z, 0.0))
-    x = np.sqrt(np.maximum(1.0 / np.maximum(l2, 1e-300) - 1.0, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        y = np.clip(-x * z / np.where(sin_t > 0.0, sin_t, 1.0), -1.0, 1.0)
-        st_y = sin_t * np.sqrt(np.maximum(1.0 - y * y, 0.0))
-        part = (z * np.arccos(y) - x * st_y) * l2 + np.arctan2(st_y, x)
-    return np.where(full, PI * l2 * np.maximum(z, 0.0), np.maximum(part, 0.0))
+    return cap_irradiance(cos_theta, s * s)
 
 
 def line_integral(p0, p1, n=np.array([0.0, 0.0, 1.0])):
@@ -447,13 +441,6 @@ def capsule_hit(light, l):
 
 
 # ============================================================================ ground truth
-
-
-def hammersley(n):
-    from bake.products.specular import radical_inverse_2
-
-    i = np.arange(n)
-    return (i + 0.5) / n, radical_inverse_2(i)
 
 
 def integrand(brdf, v, alpha, l):
@@ -664,7 +651,7 @@ def ltc_table(size=64):
 def ltc_lookup(ltc1, ltc2, roughness, nov):
     """(Minv, E) read from bake's LTC tables (bake.products.ltc conventions): bilinear, clamp-to-edge,
     at (u, v) = (roughness, sqrt(1 - n.v)) with the texels on the nodes a / (N - 1), t / (N - 1)
-    (bake.report.common.read_bilinear, "node_aligned": the texel weights of the shader's
+    (bake.lut.read_bilinear, "node_aligned": the texel weights of the shader's
     uv * (N - 1) / N + 0.5 / N). Arrays of any (same) shape S -> normalised Minv S + (3, 3), E S."""
     from bake.products.ltc import unpack_ltc1
 

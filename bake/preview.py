@@ -63,7 +63,8 @@ from bake import runtime
 from bake.brdf import roughness_to_alpha
 from bake.envmap import EnvMap
 from bake.errors import ConfigError
-from bake.report.common import read_bilinear as sample_dfg  # texel centres, clamp-to-edge: (table, n.v, roughness)
+from bake.lut import read_bilinear as sample_dfg  # texel centres, clamp-to-edge: (table, n.v, roughness)
+from bake.products.specular import hammersley
 
 DEFAULT_SIZE = 48  # sphere cell side in pixels
 DEFAULT_COLUMNS = 8
@@ -78,7 +79,6 @@ DIELECTRIC_F0 = 0.04
 DIELECTRIC_ALBEDO = (0.50, 0.18, 0.12)  # a brick-red plastic: shows the white specular on top
 SPHERE_FILL = 0.9  # sphere radius / half the cell side (a small gap between spheres)
 NOV_BANDS = (0.0, 0.25, 0.5, 1.0)  # the n.v bands of `errors_by_nov`
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 MIDDLE_GREY = 0.18  # the automatic exposure maps the mean sphere luminance here
 
 
@@ -111,14 +111,6 @@ def reflect_view(n):
 
 
 # ---------------------------------------------------------------------------- sample points
-def hammersley(count):
-    """(count, 2) float64: ((k + 1/2) / count, radical_inverse_2(k))."""
-    from bake.products.specular import radical_inverse_2
-
-    k = np.arange(count)
-    return np.stack([(k + 0.5) / count, radical_inverse_2(k)], axis=-1)
-
-
 def pixel_shifts(index, stream):
     """(P, 2) uniform [0, 1) offsets per pixel from an integer hash (splitmix64) of (pixel,
     stream): a Cranley-Patterson rotation per pixel, deterministic."""
@@ -174,7 +166,7 @@ def brute_force(env: EnvMap, normals, roughness, f0, albedo, samples=SAMPLES, pi
         lit[alpha == a] = int(norm / peak >= specular.LIGHT_MIN_TEXELS * texel)
     inputs = [arr(n, wp.vec3), arr(alpha, float), wp.array(lit, dtype=wp.int32, device="cpu"), wp.vec3(*np.asarray(f0, np.float32).tolist()),
               wp.vec3(*np.asarray(albedo, np.float32).tolist()), chains[0], chains[1],
-              arr(hammersley(half), wp.vec2), arr(shifts.reshape(-1, 4), wp.vec4),
+              arr(np.stack(hammersley(half), axis=-1), wp.vec2), arr(shifts.reshape(-1, 4), wp.vec4),
               arr(ldir if nl else np.zeros((1, 3)), wp.vec3), arr(lrad if nl else np.zeros((1, 3)), wp.vec3), int(nl),
               out0, out1]
     runtime.launch_split(make_brute(env.layout), P, inputs, threads=threads)
@@ -342,6 +334,7 @@ def render(env: EnvMap, size=DEFAULT_SIZE, columns=DEFAULT_COLUMNS, samples=SAMP
         "errors_by_nov": bands,
         "brute_noise": bnoise,
         "nov_bands": list(NOV_BANDS),
+        "luma": env.luma(),  # the working space's luminance weights (auto_exposure)
         "settings": {
             "size": int(size), "columns": int(columns), "samples": int(samples),
             "spec_size": int(chain.levels[0].width), "spec_quality": chain.quality, "spec_levels": len(chain.levels),
@@ -359,7 +352,7 @@ def render(env: EnvMap, size=DEFAULT_SIZE, columns=DEFAULT_COLUMNS, samples=SAMP
 # ---------------------------------------------------------------------------- output
 def auto_exposure(result):
     """EV that maps the brute force's mean sphere luminance to MIDDLE_GREY."""
-    lum = result["brute"][result["mask"]] @ LUMA
+    lum = result["brute"][result["mask"]] @ result["luma"]
     mean = float(lum.mean()) if lum.size else 0.0
     return float(np.log2(MIDDLE_GREY / mean)) if mean > 0 else 0.0
 

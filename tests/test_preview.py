@@ -64,7 +64,7 @@ def test_kernel_matches_float64_twin_sample_for_sample():
     f0, albedo = np.array(preview.METAL_F0), np.array(preview.DIELECTRIC_ALBEDO)
     for r in (0.1, 0.5, 1.0):
         got, noise = preview.brute_force(env, n, r, f0, albedo, 64, lights=(env, *NO_LIGHTS))
-        halves = preview_ref.vndf_estimate(n, r * r, f0, albedo, preview.hammersley(32), shifts, _smooth)
+        halves = preview_ref.vndf_estimate(n, r * r, f0, albedo, np.stack(preview.hammersley(32), axis=-1), shifts, _smooth)
         scale = np.abs(halves).max()
         assert np.abs(got - halves.mean(0)).max() < 5e-5 * scale, r
         assert np.abs(noise - 0.5 * np.abs(halves[0] - halves[1])).max() < 5e-5 * scale, r

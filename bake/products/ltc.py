@@ -171,27 +171,34 @@ def unpack_ltc1(t):
     return m
 
 
+def cap_irradiance(z, l):
+    """E / L of a uniformly bright spherical cap whose centre is at cos(theta) = z from the normal
+    and whose size is l = sin^2(sigma) (> 0): pi l z when the whole cap is above the horizon, else
+    the horizon-clipped closed form (Snyder 1996; in the form of Lagarde & de Rousiers 2014,
+    "Moving Frostbite to PBR", listing 7)."""
+    z = np.asarray(z, np.float64)
+    l = np.asarray(l, np.float64)
+    sin_t = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    full = z * z >= l  # the whole cap on one side of the horizon
+    x = np.sqrt(np.maximum(1.0 / np.maximum(l, 1e-300) - 1.0, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y = np.clip(-x * z / np.where(sin_t > 0.0, sin_t, 1.0), -1.0, 1.0)
+        st_y = sin_t * np.sqrt(np.maximum(1.0 - y * y, 0.0))
+        # atan(st_y / x) with x = 0 (a hemisphere-sized cap) -> pi / 2
+        part = (z * np.arccos(y) - x * st_y) * l + np.arctan2(st_y, x)
+    return np.where(full, np.pi * l * np.maximum(z, 0.0), np.maximum(part, 0.0))
+
+
 def sphere_table(size):
     """S[j, i] = (1 / pi) int_cap max(cos, 0) dw / len, z = 2 i / (N - 1) - 1, len = j / (N - 1)
-    = sin^2(sigma). Closed form of the horizon-clipped cap (Snyder 1996; in the form of Lagarde &
-    de Rousiers 2014, "Moving Frostbite to PBR", listing 7); len = 0 is the limit max(z, 0)."""
+    = sin^2(sigma): cap_irradiance / (pi len); len = 0 is the limit max(z, 0)."""
     n = int(size)
     z = 2.0 * np.arange(n) / (n - 1) - 1.0
     ln = np.arange(n) / (n - 1)
     zz, ll = np.meshgrid(z, ln, indexing="xy")
-    out = np.where(zz > 0.0, zz, 0.0)
     m = ll > 0.0
     l_ = np.where(m, ll, 1.0)
-    sin_t = np.sqrt(np.maximum(1.0 - zz * zz, 0.0))
-    full = zz * zz >= l_  # the whole cap on one side of the horizon
-    x = np.sqrt(np.maximum(1.0 / l_ - 1.0, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        y = np.clip(-x * zz / np.where(sin_t > 0.0, sin_t, 1.0), -1.0, 1.0)
-        st_y = sin_t * np.sqrt(np.maximum(1.0 - y * y, 0.0))
-        # atan(st_y / x) with x = 0 (a hemisphere-sized cap) -> pi / 2
-        part = (zz * np.arccos(y) - x * st_y) * l_ + np.arctan2(st_y, x)
-    illum = np.where(full, np.pi * l_ * np.maximum(zz, 0.0), np.maximum(part, 0.0))
-    return np.where(m, illum / (np.pi * l_), out)
+    return np.where(m, cap_irradiance(zz, l_) / (np.pi * l_), np.where(zz > 0.0, zz, 0.0))
 
 
 def validate(size):

@@ -144,6 +144,12 @@ def roughness_lod(roughness, levels: int, mapping: str = "linear"):
 
 
 # ---------------------------------------------------------------------------- sample tables
+def hammersley(n):
+    """The n-point Hammersley set as two float64 arrays: ((k + 1/2) / n, radical_inverse_2(k))."""
+    k = np.arange(n)
+    return (k + 0.5) / n, radical_inverse_2(k)
+
+
 def radical_inverse_2(k):
     """Van der Corput radical inverse in base 2 of integer array k (float64 in [0, 1))."""
     k = np.asarray(k, dtype=np.uint64)

@@ -16,8 +16,9 @@ Time: wall seconds of dfg.build(size, samples, "single"), best of N.
 
 import numpy as np
 
+from bake.lut import read_bilinear
 from bake.products import dfg
-from bake.report.common import REPEATS, best_of, pareto, read_bilinear, setting
+from bake.report.common import REPEATS, best_of, pareto, setting
 
 # (size, samples) settings; DEFAULT_SIZE (128) carries the presets in "full"
 SAMPLE_LADDER = {"small": (48, 192, 768, 3072, 12288), "full": (48, 192, 768, 3072, 12288)}
@@ -32,7 +33,7 @@ CHECK_SAMPLES = 3 * 96 * 96
 
 def bilinear(table, u, v):
     """The table (rows = v, cols = u, C) read as a GPU does (texel centres, bilinear, clamp-to-edge:
-    bake.report.common.read_bilinear) on the outer-product grid of u and v: -> (len(v), len(u), C)."""
+    bake.lut.read_bilinear) on the outer-product grid of u and v: -> (len(v), len(u), C)."""
     return read_bilinear(table, np.asarray(u, np.float64)[None, :], np.asarray(v, np.float64)[:, None])
 
 

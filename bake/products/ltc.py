@@ -47,11 +47,15 @@ ALBEDO_RULES = {"default": (8, 5), "grazing": (16, 9)}
 GRAZING_NOV = 0.1
 
 
+# The tables' GGX width floor: the roughness-0 column is fitted (and read) at this alpha.
+ALPHA_MIN = 1e-5
+
+
 def axes(size):
     """Node values of the N-texel axes: (roughness, alpha, cos_theta) (published conventions)."""
     n = int(size)
     r = np.arange(n, dtype=np.float64) / (n - 1)
-    alpha = np.maximum(roughness_to_alpha(r), 1e-5)
+    alpha = np.maximum(roughness_to_alpha(r), ALPHA_MIN)
     s = np.arange(n, dtype=np.float64) / (n - 1)
     cos_v = np.maximum(1.0 - s * s, np.cos(THETA_MAX))
     return r, alpha, cos_v

@@ -25,6 +25,7 @@ from numpy.polynomial.legendre import leggauss
 
 from bake import arealights
 from bake.brdf import roughness_to_alpha
+from bake.products.ltc import ALPHA_MIN  # the LTC tables' floor: the brute force matches them
 
 PANELS = 16
 ORDER = 6
@@ -32,7 +33,6 @@ ORDER = 6
 # (the lobe's angular width goes as alpha; sqrt keeps the cost in check, the check at 2x says
 # whether it is enough).
 PANEL_ALPHA = 0.09
-ALPHA_MIN = 1e-5  # the LTC tables' floor (bake.products.ltc.axes)
 
 
 def ggx_fcos(l, nov, alpha):

@@ -17,12 +17,15 @@ directory is kept under PLAN_STORE_BYTES by removing the least recently used fil
 import functools
 import hashlib
 import json
+import logging
 import os
 import threading
 import zlib
 from pathlib import Path
 
 import numpy as np
+
+log = logging.getLogger("bake.plans")
 
 FORMAT = "bake-plan-1"
 PLAN_STORE_BYTES = 1 << 30
@@ -76,16 +79,26 @@ def _multi(code):
 
 
 def load(key, n):
-    """(code, start, steps, blend) numpy arrays for n texels, or None (absent, damaged, off)."""
+    """(code, start, steps, blend) numpy arrays for n texels, or None (absent, damaged, off, or
+    anything else gone wrong: a plan can always be computed instead)."""
     if not enabled() or n < MIN_TEXELS:
         return None
-    path = path_for(key)
+    try:
+        return _load(path_for(key), n)
+    except Exception:  # noqa: BLE001 - the cache is an optimisation, never a failure
+        log.debug("plan cache: could not read the plan for %r", key, exc_info=True)
+        return None
+
+
+def _load(path, n):
     try:
         with open(path, "rb") as f:
             head = json.loads(f.readline())
             if head.get("format") != FORMAT or head.get("texels") != n:
                 return None
             m = int(head["multi"])
+            if not 0 <= m <= n:
+                return None
             code = np.empty(n, np.int32)
             start = np.empty((n, 2), np.float32)
             idx = np.empty(m, np.int32)
@@ -110,11 +123,21 @@ def load(key, n):
 
 
 def keep(key, code, start, steps, blend):
-    """Write a plan (numpy arrays as `load` returns them); a read-only cache is not an error."""
+    """Write a plan (numpy arrays as `load` returns them). Nothing that goes wrong here is an
+    error (a read-only or full cache, ...): the next run computes the plan again."""
     n = code.shape[0]
     if not enabled() or n < MIN_TEXELS:
         return
+    try:
+        _keep(key, code, start, steps, blend)
+    except Exception:  # noqa: BLE001 - the cache is an optimisation, never a failure
+        log.debug("plan cache: could not write the plan for %r", key, exc_info=True)
+
+
+def _keep(key, code, start, steps, blend):
     from bake.fileio import atomic_path
+
+    n = code.shape[0]
 
     idx = _multi(code)
     parts = [np.ascontiguousarray(a) for a in (code, start, idx, steps[idx], blend[idx])]
@@ -123,18 +146,15 @@ def keep(key, code, start, steps, blend):
         crc = zlib.crc32(a, crc)
     head = json.dumps({"format": FORMAT, "texels": int(n), "multi": int(idx.size), "key": repr(key)}).encode() + b"\n"
     path = path_for(key)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # renamed into place when complete (a cache file needs no fsync: a damaged one fails
-        # its checksum and is computed again)
-        with atomic_path(path, suffix=".tmp") as tmp, open(tmp, "wb") as f:
-            f.write(head)
-            for a in parts:
-                f.write(a.data)
-            f.write(crc.to_bytes(4, "little"))
-        _trim(path.parent)
-    except OSError:
-        pass
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # renamed into place when complete (a cache file needs no fsync: a damaged one fails its
+    # checksum and is computed again)
+    with atomic_path(path, suffix=".tmp") as tmp, open(tmp, "wb") as f:
+        f.write(head)
+        for a in parts:
+            f.write(a.data)
+        f.write(crc.to_bytes(4, "little"))
+    _trim(path.parent)
 
 
 _writers = []

@@ -103,3 +103,20 @@ def test_key_separates_shapes(store):
     clear_plans()
     assert resample(b, "cube", 16).data.tobytes() == rb.tobytes()
     assert resample(a, "cube", 16).data.tobytes() == ra.tobytes()
+
+
+def test_unwritable_cache_is_not_an_error(tmp_path, monkeypatch, capfd):
+    """A cache folder that cannot be made (its path is a file) costs the next run its plan,
+    nothing else: the conversion gives the same bits and nothing reaches stderr."""
+    runtime.warp()
+    blocked = tmp_path / "not-a-folder"
+    blocked.write_text("")
+    monkeypatch.setenv("BAKE_CACHE_DIR", str(blocked))
+    monkeypatch.setattr(plan_store, "MIN_TEXELS", 1)
+    clear_plans()
+    got = resample(env(), "cube", 24).data
+    plan_store.wait()
+    monkeypatch.setenv("BAKE_PLAN_CACHE", "0")
+    clear_plans()
+    assert resample(env(), "cube", 24).data.tobytes() == got.tobytes()
+    assert capfd.readouterr().err == ""

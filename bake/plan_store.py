@@ -115,8 +115,9 @@ def _load(path, n):
         os.utime(path)  # most recently used
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    steps = np.zeros((n, 4), np.float32)
-    blend = np.zeros(n, np.float32)
+    # one-tap texels' steps and blend are never read (their code says one tap): left unset
+    steps = np.empty((n, 4), np.float32)
+    blend = np.empty(n, np.float32)
     steps[idx] = msteps
     blend[idx] = mblend
     return code, start, steps, blend

@@ -126,6 +126,8 @@ def main(argv=None):
         _main(argv)
     except SystemExit as exc:
         code = exc.code
+        if "bake.plan_store" in sys.modules:  # resampling plans still being written to the cache
+            sys.modules["bake.plan_store"].wait()
         if argv is not None or any(t.is_alive() and not t.daemon for t in threading.enumerate()
                                    if t is not threading.main_thread()):
             raise

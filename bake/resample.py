@@ -45,6 +45,14 @@ class Plan:
     def __init__(self, code, start, steps, blend):
         self.code, self.start, self.steps, self.blend = code, start, steps, blend
         self.nbytes = sum(a.capacity for a in (code, start, steps, blend))
+        self.unsaved = None  # the key under which it is still to be written to disk
+
+    def save(self):
+        """Write a newly built plan to disk on a thread of its own (bake/plan_store.py), once:
+        after the conversion that built it, so that the write does not take a core from it."""
+        key, self.unsaved = self.unsaved, None
+        if key is not None:
+            plan_store.keep_later(key, *(a.numpy() for a in self.args()))
 
     def args(self):
         return [self.code, self.start, self.steps, self.blend]
@@ -92,7 +100,7 @@ def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, lev
     else:
         p = build()
         if plan_store.enabled() and n >= plan_store.MIN_TEXELS:
-            plan_store.keep_later(key, *(a.numpy() for a in p.args()))
+            p.unsaved = key  # written by resample once its conversion is done (save_plan)
     with _plans_lock:
         if p.nbytes <= PLAN_CACHE_BYTES:
             _plans[key] = p
@@ -177,6 +185,7 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
                 todo = wp.array(hot, dtype=wp.int32, device="cpu")
                 refined = [ch, src_texels, w, h, float(dens), REFINE_N_MAX, *plan.args()]
                 runtime.launch_split(kernel, int(hot.size), [*refined, todo, omega, out, row_power, row_max])
+    plan.save()
     data = out.numpy().reshape(lay.faces, h, w, 3)
     return EnvMap(to, data, dict(env.meta))
 

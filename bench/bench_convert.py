@@ -153,6 +153,7 @@ def main():
     import py360convert
     from py360convert.utils import CubeFaceSampler, EquirecSampler
 
+    from bake import plan_store
     from bake.resample import clear_plans
 
     print("building the analytic source and references ...", flush=True)
@@ -171,6 +172,12 @@ def main():
         if first:
             CubeFaceSampler.from_equirec.cache_clear()
         return py360convert.c2e(cube, h=1024, w=2048, mode="bilinear", cube_format="horizon")
+
+    def written(out):
+        # a first call's time includes writing its plan (on a thread of its own, after the
+        # conversion: in a CLI run it overlaps writing the output file)
+        plan_store.wait()
+        return out
 
     def forget(mode):
         # "first": nothing kept (the plan is computed, and written for later runs);
@@ -194,10 +201,10 @@ def main():
         # change in the machine's speed during the run reaches both.
         py_first = mode != "memory"
         (cube_b, t_b, c_b), (cube_p, t_p, c_p) = paired(
-            lambda: resample(env, "cube", 512), lambda: forget(mode), lambda: e2c(py_first)
+            lambda: written(resample(env, "cube", 512)), lambda: forget(mode), lambda: e2c(py_first)
         )
         (back_b, tb_b, cb_b), (back_p, tb_p, cb_p) = paired(
-            lambda: resample(cube_b, "latlong", 2048), lambda: forget(mode), lambda: c2e(cube_p, py_first)
+            lambda: written(resample(cube_b, "latlong", 2048)), lambda: forget(mode), lambda: c2e(cube_p, py_first)
         )
         err_b, err_p = rel_rmse(cube_b.data, ref_bake), rel_rmse(cube_p, ref_py)
         # both returned lat-longs use the same raster as the source (their u runs the same way)

@@ -63,6 +63,7 @@ def test_damaged_plan_is_computed_again(store, how):
     assert plan_store.load(eval_key(path), 6 * 24 * 24) is None
     again = resample(e, "cube", 24).data
     assert fresh.tobytes() == again.tobytes()
+    plan_store.wait()
     assert path.read_bytes() != key_file  # rewritten whole
 
 

@@ -10,7 +10,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from bake import layouts, runtime
+from bake import layouts, plan_store, runtime
 from bake.envmap import EnvMap
 
 PAD = 2
@@ -31,10 +31,18 @@ def empty(n, dtype):
 
 @lru_cache(maxsize=8)
 def texel_weights(layout: str, h: int, w: int):
-    """Exact texel solid angles of a layout as a float32 warp array (faces * h * w), cached:
-    they depend on the shape only, and computing them costs as much as a small conversion."""
-    omega = layouts.get(layout).texel_solid_angle(h, w)
-    return _warp_view(np.ascontiguousarray(omega.reshape(-1), np.float32))
+    """Exact texel solid angles of a layout as a float32 warp array (faces * h * w), kept in
+    memory and on disk (bake/plan_store.py): they depend on the shape only, and computing them
+    costs as much as a small conversion."""
+    n = layouts.get(layout).faces * h * w
+    key = ("texel_weights", layout, h, w)
+    got = plan_store.load(key, {"omega": (np.float32, (n,))}) if n >= plan_store.MIN_TEXELS else None
+    if got is not None:
+        return _warp_view(got["omega"])
+    omega = np.ascontiguousarray(layouts.get(layout).texel_solid_angle(h, w).reshape(-1), np.float32)
+    if n >= plan_store.MIN_TEXELS:
+        plan_store.keep_later(key, {"omega": omega})
+    return _warp_view(omega)
 
 
 def _warp_view(a):
@@ -63,10 +71,15 @@ def level_layout(faces: int, h: int, w: int, pad: int = PAD):
 def level_weights(layout: str, faces: int, h: int, w: int, pad: int = PAD):
     """(shapes, offsets, weight) of a chain: every level's padded texel solid angles (children's
     sums, 0 on borders and outside disks: a texel is valid where its weight is positive), as a
-    float32 warp array.
+    float32 warp array, kept in memory and on disk (bake/plan_store.py).
     They depend on the shape only, so they are computed once (float64 sums, numpy) and shared."""
     shapes, offsets = level_layout(faces, h, w, pad)
     sizes = [faces * (lh + 2 * pad) * (lw + 2 * pad) for lh, lw in shapes]
+    key = ("level_weights", layout, faces, h, w, pad)
+    big = faces * h * w >= plan_store.MIN_TEXELS
+    got = plan_store.load(key, {"weight": (np.float32, (sum(sizes),))}) if big else None
+    if got is not None:
+        return shapes, offsets, _warp_view(got["weight"])
     weight = np.zeros(sum(sizes), np.float32)
     omega = layouts.get(layout).texel_solid_angle(h, w)
     for (lh, lw), off, size in zip(shapes, offsets, sizes):
@@ -76,6 +89,8 @@ def level_weights(layout: str, faces: int, h: int, w: int, pad: int = PAD):
                 omega = np.pad(omega, ((0, 0), (0, omega.shape[1] % 2), (0, omega.shape[2] % 2)))
             omega = (omega[:, 0::2, 0::2] + omega[:, 0::2, 1::2]) + (omega[:, 1::2, 0::2] + omega[:, 1::2, 1::2])
         weight[off : off + size].reshape(faces, lh + 2 * pad, lw + 2 * pad)[:, pad : pad + lh, pad : pad + lw] = omega
+    if big:
+        plan_store.keep_later(key, {"weight": weight})
     return shapes, offsets, _warp_view(weight)
 
 

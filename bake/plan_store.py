@@ -1,17 +1,20 @@
-"""Resampling plans kept on disk between runs, as warp keeps compiled kernels.
+"""Tables that depend on shapes only, kept on disk between runs, as warp keeps compiled kernels.
 
-A plan (bake/resample.py) depends on the two layouts' shapes only, and a build system converts
-maps of a few sizes again and again, one process each: a plan computed once is read back from
-`$BAKE_CACHE_DIR/plans` (~8 ms for a 512 cube's, against ~50 ms to compute it on two cores).
+A resampling plan (bake/resample.py), a layout's texel solid angles and a chain's level weights
+(bake/chain.py) depend on the layouts' shapes only, and a build system converts maps of a few
+sizes again and again, one process each: what is computed once is read back from
+`$BAKE_CACHE_DIR/plans` (a 512 cube's plan in ~8 ms, against ~50 ms to compute it on two cores;
+a 2048x1024 chain's level weights in ~3 ms against ~20 ms).
 
-The key covers what the plan's numbers come from: the layout pair and shapes, the filter
-settings, the source of the kernels that compute it, the warp version and this CPU's feature
-flags (warp compiles for the host CPU, and a plan made elsewhere could differ in its last bits).
-A file holds a header line (JSON: format, sizes), the texels' codes and first taps, the steps of
-the texels with several taps, and a CRC-32 of all that; it is written to a temporary file and
-renamed, read only when its sizes and checksum agree (anything else is computed again), and the
-directory is kept under PLAN_STORE_BYTES by removing the least recently used files.
-`BAKE_PLAN_CACHE=0` turns it off; plans under MIN_TEXELS texels are not worth a file.
+An entry is a set of named numpy arrays under a key. The file name hashes the key with what the
+numbers come from: the source of the code that computes them, the warp version and this CPU's
+feature flags (warp compiles for the host CPU, and a table made elsewhere could differ in its
+last bits). A file holds a header line (JSON: format, key, each array's name, dtype and shape),
+the arrays' bytes and a CRC-32 of them; it is written to a temporary file and renamed, read only
+when its names, dtypes, shapes and checksum agree with what the caller expects (anything else
+is computed again), and the folder is kept under STORE_BYTES by removing the least recently used
+files. `BAKE_PLAN_CACHE=0` turns it off. Nothing that goes wrong here is an error: the tables
+can always be computed instead.
 """
 
 import functools
@@ -27,10 +30,10 @@ import numpy as np
 
 log = logging.getLogger("bake.plans")
 
-FORMAT = "bake-plan-1"
-PLAN_STORE_BYTES = 1 << 30
-MIN_TEXELS = 1 << 16
-SOURCES = ("kernels/resample.py", "kernels/layouts.py", "kernels/chain.py")
+FORMAT = "bake-tables-1"
+STORE_BYTES = 1 << 30
+MIN_TEXELS = 1 << 16  # smaller tables are computed faster than a file is read
+SOURCES = ("kernels/resample.py", "kernels/layouts.py", "kernels/chain.py", "chain.py", "resample.py", "layouts/*.py")
 
 
 def enabled() -> bool:
@@ -45,15 +48,19 @@ def directory() -> Path:
 
 @functools.lru_cache(maxsize=1)
 def _fingerprint() -> bytes:
-    """What a plan's bits depend on besides its key: kernel sources, warp, the host CPU."""
+    """What the tables' bits depend on besides their keys: the code, warp, the host CPU."""
     import warp
 
+    import bake
     from bake import kernels
 
     h = hashlib.sha256(FORMAT.encode())
-    root = Path(kernels.__file__).parent
+    roots = {"kernels": Path(kernels.__file__).parent, "bake": Path(bake.__file__).parent}
     for name in SOURCES:
-        h.update((root / Path(name).name).read_bytes())
+        root, rel = (roots["kernels"], name[len("kernels/"):]) if name.startswith("kernels/") else (roots["bake"], name)
+        for path in sorted(root.glob(rel)):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
     h.update(warp.config.version.encode())
     try:
         with open("/proc/cpuinfo") as f:
@@ -69,90 +76,78 @@ def _fingerprint() -> bytes:
 def path_for(key) -> Path:
     h = hashlib.sha256(_fingerprint())
     h.update(repr(key).encode())
-    return directory() / f"{h.hexdigest()[:32]}.plan"
+    return directory() / f"{h.hexdigest()[:32]}.tables"
 
 
-def _multi(code):
-    """Texels with more than one tap or a second level (everything not a plain one-tap code)."""
-    one = (code & ~7) == ((1 << 3) | (1 << 11))
-    return np.nonzero((code >= 0) & ~one)[0].astype(np.int32)
-
-
-def load(key, n):
-    """(code, start, steps, blend) numpy arrays for n texels, or None (absent, damaged, off, or
-    anything else gone wrong: a plan can always be computed instead)."""
-    if not enabled() or n < MIN_TEXELS:
+def load(key, expect):
+    """The arrays kept under `key` as {name: array}, or None (absent, damaged, not what is
+    expected, caching off, or anything else gone wrong). `expect` = {name: (dtype, shape)}, a
+    shape entry None where any length will do."""
+    if not enabled():
         return None
     try:
-        return _load(path_for(key), n)
+        return _load(path_for(key), key, expect)
     except Exception:  # noqa: BLE001 - the cache is an optimisation, never a failure
-        log.debug("plan cache: could not read the plan for %r", key, exc_info=True)
+        log.debug("table cache: could not read %r", key, exc_info=True)
         return None
 
 
-def _load(path, n):
+def _load(path, key, expect):
     try:
-        with open(path, "rb") as f:
-            head = json.loads(f.readline())
-            if head.get("format") != FORMAT or head.get("texels") != n:
-                return None
-            m = int(head["multi"])
-            if not 0 <= m <= n:
-                return None
-            code = np.empty(n, np.int32)
-            start = np.empty((n, 2), np.float32)
-            idx = np.empty(m, np.int32)
-            msteps = np.empty((m, 4), np.float32)
-            mblend = np.empty(m, np.float32)
-            crc = 0
-            for a in (code, start, idx, msteps, mblend):
-                if f.readinto(a) != a.nbytes:
-                    return None
-                crc = zlib.crc32(a, crc)
-            tail = f.read()
-        if tail != crc.to_bytes(4, "little") or (m and (idx.min() < 0 or idx.max() >= n)):
-            return None
-        os.utime(path)  # most recently used
-    except (OSError, ValueError, KeyError, TypeError):
+        f = open(path, "rb")
+    except OSError:
         return None
-    # one-tap texels' steps and blend are never read (their code says one tap): left unset
-    steps = np.empty((n, 4), np.float32)
-    blend = np.empty(n, np.float32)
-    steps[idx] = msteps
-    blend[idx] = mblend
-    return code, start, steps, blend
+    with f:
+        head = json.loads(f.readline())
+        if head.get("format") != FORMAT or head.get("key") != repr(key):
+            return None
+        listed = head["arrays"]
+        if [name for name, _, _ in listed] != list(expect):
+            return None
+        out, crc = {}, 0
+        for name, dtype, shape in listed:
+            want_dtype, want_shape = expect[name]
+            if np.dtype(dtype) != np.dtype(want_dtype) or len(shape) != len(want_shape):
+                return None
+            if any(w is not None and s != w for s, w in zip(shape, want_shape)) or min(shape, default=0) < 0:
+                return None
+            a = np.empty(shape, dtype)
+            if f.readinto(a) != a.nbytes:
+                return None
+            crc = zlib.crc32(a, crc)
+            out[name] = a
+        if f.read() != crc.to_bytes(4, "little"):
+            return None
+    os.utime(path)  # most recently used
+    return out
 
 
-def keep(key, code, start, steps, blend):
-    """Write a plan (numpy arrays as `load` returns them). Nothing that goes wrong here is an
-    error (a read-only or full cache, ...): the next run computes the plan again."""
-    n = code.shape[0]
-    if not enabled() or n < MIN_TEXELS:
+def keep(key, arrays):
+    """Write {name: array} under `key`. Nothing that goes wrong here is an error (a read-only or
+    full cache, ...): the next run computes the tables again."""
+    if not enabled():
         return
     try:
-        _keep(key, code, start, steps, blend)
+        _keep(key, arrays)
     except Exception:  # noqa: BLE001 - the cache is an optimisation, never a failure
-        log.debug("plan cache: could not write the plan for %r", key, exc_info=True)
+        log.debug("table cache: could not write %r", key, exc_info=True)
 
 
-def _keep(key, code, start, steps, blend):
+def _keep(key, arrays):
     from bake.fileio import atomic_path
 
-    n = code.shape[0]
-
-    idx = _multi(code)
-    parts = [np.ascontiguousarray(a) for a in (code, start, idx, steps[idx], blend[idx])]
+    parts = [(name, np.ascontiguousarray(a)) for name, a in arrays.items()]
     crc = 0
-    for a in parts:
+    for _, a in parts:
         crc = zlib.crc32(a, crc)
-    head = json.dumps({"format": FORMAT, "texels": int(n), "multi": int(idx.size), "key": repr(key)}).encode() + b"\n"
+    head = {"format": FORMAT, "key": repr(key), "arrays": [[name, a.dtype.str, list(a.shape)] for name, a in parts]}
     path = path_for(key)
     path.parent.mkdir(parents=True, exist_ok=True)
     # renamed into place when complete (a cache file needs no fsync: a damaged one fails its
     # checksum and is computed again)
     with atomic_path(path, suffix=".tmp") as tmp, open(tmp, "wb") as f:
-        f.write(head)
-        for a in parts:
+        f.write(json.dumps(head).encode() + b"\n")
+        for _, a in parts:
             f.write(a.data)
         f.write(crc.to_bytes(4, "little"))
     _trim(path.parent)
@@ -162,11 +157,13 @@ _writers = []
 _writers_lock = threading.Lock()
 
 
-def keep_later(key, code, start, steps, blend):
-    """`keep` on a thread of its own, so a conversion does not wait for the write. The thread
-    is not a daemon: the process (and the CLI) waits for it before exiting, so no plan is cut
-    short; a cut one would fail its checksum anyway."""
-    t = threading.Thread(target=keep, args=(key, code, start, steps, blend), name="bake-plan-write")
+def keep_later(key, arrays):
+    """`keep` on a thread of its own, so the caller does not wait for the write. The thread is
+    not a daemon: the process (and the CLI, bake/cli.py) waits for it before exiting, so no file
+    is cut short; a cut one would fail its checksum anyway."""
+    if not enabled():
+        return
+    t = threading.Thread(target=keep, args=(key, arrays), name="bake-table-write")
     with _writers_lock:
         _writers[:] = [w for w in _writers if w.is_alive()]
         _writers.append(t)
@@ -174,7 +171,7 @@ def keep_later(key, code, start, steps, blend):
 
 
 def wait():
-    """Wait for the plans being written (tests, benchmarks)."""
+    """Wait for the tables being written (tests, benchmarks, the CLI's exit)."""
     with _writers_lock:
         pending = list(_writers)
     for t in pending:
@@ -182,10 +179,10 @@ def wait():
 
 
 def _trim(folder: Path, budget=None):
-    """Remove the least recently used plans until the folder holds at most `budget` bytes."""
-    budget = PLAN_STORE_BYTES if budget is None else budget
+    """Remove the least recently used files until the folder holds at most `budget` bytes."""
+    budget = STORE_BYTES if budget is None else budget
     files = []
-    for p in folder.glob("*.plan"):
+    for p in folder.glob("*.tables"):
         try:
             st = p.stat()
         except OSError:

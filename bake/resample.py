@@ -49,10 +49,33 @@ class Plan:
 
     def save(self):
         """Write a newly built plan to disk on a thread of its own (bake/plan_store.py), once:
-        after the conversion that built it, so that the write does not take a core from it."""
+        after the conversion that built it, so that the write does not take a core from it.
+        Stored: every texel's code and first tap, and the steps and blend of the texels with
+        several taps only (12 bytes per one-tap texel)."""
         key, self.unsaved = self.unsaved, None
-        if key is not None:
-            plan_store.keep_later(key, *(a.numpy() for a in self.args()))
+        if key is None:
+            return
+        code, start, steps, blend = (a.numpy() for a in self.args())
+        one = (code & ~7) == ((1 << 3) | (1 << 11))  # pack_code(face, 1, 1, 0, 0)
+        idx = np.nonzero((code >= 0) & ~one)[0].astype(np.int32)
+        plan_store.keep_later(("plan", *key), {"code": code, "start": start, "idx": idx, "steps": steps[idx], "blend": blend[idx]})
+
+    @staticmethod
+    def load(key, n):
+        """The plan for `key` (n texels) kept on disk by an earlier run, or None."""
+        got = plan_store.load(("plan", *key), {"code": (np.int32, (n,)), "start": (np.float32, (n, 2)), "idx": (np.int32, (None,)),
+                                               "steps": (np.float32, (None, 4)), "blend": (np.float32, (None,))})
+        if got is None:
+            return None
+        idx = got["idx"]
+        if not (len(got["steps"]) == len(got["blend"]) == len(idx)) or (idx.size and (idx.min() < 0 or idx.max() >= n)):
+            return None
+        # one-tap texels' steps and blend are never read (their code says one tap): left unset
+        steps, blend = np.empty((n, 4), np.float32), np.empty(n, np.float32)
+        steps[idx], blend[idx] = got["steps"], got["blend"]
+        wp = runtime.warp()
+        arrays = (got["code"], got["start"], steps, blend)
+        return Plan(*(wp.array(a, dtype=t, device="cpu", copy=False) for a, t in zip(arrays, (wp.int32, wp.vec2, wp.vec4, float))))
 
     def args(self):
         return [self.code, self.start, self.steps, self.blend]
@@ -93,11 +116,8 @@ def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, lev
             _plans.move_to_end(key)
             return _plans[key]
     n = layouts.get(to).faces * int(np.prod(layouts.get(to).face_shape(size)))
-    stored = plan_store.load(key, n)
-    if stored is not None:
-        wp = runtime.warp()
-        p = Plan(*(wp.array(a, dtype=t, device="cpu", copy=False) for a, t in zip(stored, (wp.int32, wp.vec2, wp.vec4, float))))
-    else:
+    p = Plan.load(key, n) if n >= plan_store.MIN_TEXELS else None
+    if p is None:
         p = build()
         if plan_store.enabled() and n >= plan_store.MIN_TEXELS:
             p.unsaved = key  # written by resample once its conversion is done (save_plan)

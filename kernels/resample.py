@@ -1,12 +1,13 @@
 """One generic resampling kernel, specialised per (source, destination) layout pair.
 
 Each destination texel is filtered over its footprint, the image of its square in the source.
-The work is split in two: a plan (`corners`, then `plan`: which taps each texel reads) that
-depends on the two layouts' shapes only, and `apply`, which reads the chain through the plan.
-A batch of conversions between the same shapes builds the plan once (bake/resample.py).
+The work is split in two: a plan (`plan`: which taps each texel reads) that depends on the
+two layouts' shapes only, and `apply`, which reads the chain through the plan. Conversions
+between the same shapes build the plan once (bake/resample.py keeps it in memory and on disk).
 
-Fast path (nearly every texel). A first pass maps the destination's texel-corner grid to source
-coordinates once (one mapping per texel, shared by four texels). From its four corners a texel's
+Fast path (nearly every texel). The plan maps the destination's texel-corner grid to source
+coordinates, a corner row at a time into two scratch rows per band of destination rows (one
+mapping per texel, shared by four texels, plus one row per band). From its four corners a texel's
 footprint is a parallelogram with centre p and edges a, b (source texels); it is used when the
 four corners lie on one source face and the area spanned at each corner agrees with the ratio of
 the two layouts' densities at the centre (a grid across a wrap, a fold or a pole does not). The
@@ -28,7 +29,7 @@ with density sqrt(lam_1) <= n_max 2^l (the mip chain absorbs larger footprints).
 The corner test costs no per-corner products: with the twist e = c00 + c11 - c10 - c01 the four
 corners' edge products are exactly A -+ P -+ Q (A = a x b, P = a x e / 2, Q = e x b / 2), so their
 extremes are |A| -+ (|P| + |Q|). Where the source mapping depends on a direction only up to scale
-(lat-long: two atan2 of ratios), the corner grid maps unnormalised rays (layouts FAST "to_ray" /
+(lat-long: two atan2 of ratios), the corners are mapped as unnormalised rays (layouts FAST "to_ray" /
 "from_ray"); the source density in the test may be a cheaper variant (FAST "density").
 
 Exact path (texels across source seams and wraps, at poles and disk rims, and the refinement).

@@ -1,6 +1,7 @@
-"""Resampling plans kept on disk (bake/plan_store.py): a plan read back gives the same bits as
-one computed afresh; a damaged, truncated or foreign file is never used; the folder stays
-within its budget; BAKE_PLAN_CACHE=0 writes nothing."""
+"""Shape-only tables kept on disk (bake/plan_store.py: resampling plans, texel solid angles,
+chain level weights): what is read back gives the same bits as what is computed afresh; a
+damaged, truncated or foreign file is never used; the folder stays within its budget;
+BAKE_PLAN_CACHE=0 writes nothing."""
 
 import numpy as np
 import pytest
@@ -25,9 +26,20 @@ def env(h=64, w=128, seed=3):
     return EnvMap("latlong", (rng.random((1, h, w, 3)) * 4 + 0.1).astype(np.float32))
 
 
-def plans(folder):
-    plan_store.wait()  # plans are written on a thread of their own
-    return sorted(folder.glob("*.plan"))
+def plans(folder, kind="plan"):
+    """The files of one kind of table ("plan", "texel_weights", "level_weights")."""
+    plan_store.wait()  # tables are written on a thread of their own
+    return sorted(p for p in folder.glob("*.tables") if header(p).get("key", "").startswith(f"('{kind}'"))
+
+
+def header(path):
+    import json
+
+    try:
+        with open(path, "rb") as f:
+            return json.loads(f.readline())
+    except ValueError:  # a damaged header
+        return {}
 
 
 @pytest.mark.parametrize("src,to,size", [("latlong", "cube", 24), ("cube", "latlong", 96), ("latlong", "sphere", 48)])
@@ -48,34 +60,24 @@ def damage(path, how):
     elif how == "flipped":
         b[len(b) // 2] ^= 0x40  # inside the taps: only the checksum can tell
     elif how == "header":
-        b = b.replace(b'"texels": ', b'"texels": 1', 1)
+        b = b.replace(b'"arrays": [["', b'"arrays": [["x', 1)  # a name that is not expected
     path.write_bytes(bytes(b))
 
 
 @pytest.mark.parametrize("how", ["truncated", "flipped", "header"])
-def test_damaged_plan_is_computed_again(store, how):
+def test_damaged_table_is_computed_again(store, how):
     e = env()
     fresh = resample(e, "cube", 24).data
-    (path,) = plans(store)
-    damage(path, how)
-    key_file = path.read_bytes()
+    files = plans(store) + plans(store, "texel_weights") + plans(store, "level_weights")
+    assert len(files) == 3
+    for path in files:
+        damage(path, how)
+    damaged = {p: p.read_bytes() for p in files}
     clear_plans()
-    assert plan_store.load(eval_key(path), 6 * 24 * 24) is None
     again = resample(e, "cube", 24).data
     assert fresh.tobytes() == again.tobytes()
     plan_store.wait()
-    assert path.read_bytes() != key_file  # rewritten whole
-
-
-def eval_key(path):
-    import ast
-    import json
-
-    with open(path, "rb") as f:
-        try:
-            return ast.literal_eval(json.loads(f.readline())["key"])
-        except Exception:  # noqa: BLE001 - a damaged header: any key will do, load must refuse
-            return ("damaged",)
+    assert all(p.read_bytes() != damaged[p] for p in files)  # each rewritten whole
 
 
 def test_store_stays_within_budget(store, monkeypatch):
@@ -83,6 +85,9 @@ def test_store_stays_within_budget(store, monkeypatch):
     for n in (8, 12, 16):
         resample(e, "cube", n)
     files = plans(store)
+    others = [p for p in store.glob("*.tables") if p not in files]
+    for p in others:
+        p.unlink()
     assert len(files) == 3
     sizes = {p: p.stat().st_size for p in files}
     newest_two = sorted(files, key=lambda p: p.stat().st_mtime)[1:]
@@ -97,7 +102,7 @@ def test_cache_off_writes_nothing(store, monkeypatch):
 
 
 def test_key_separates_shapes(store):
-    """Two sources of different sizes to one destination: two files, each giving its own bits."""
+    """Two sources of different sizes to one destination: two plans, each giving its own bits."""
     a, b = env(64, 128), env(32, 64)
     ra, rb = resample(a, "cube", 16).data, resample(b, "cube", 16).data
     assert len(plans(store)) == 2

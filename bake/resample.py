@@ -26,59 +26,71 @@ RING_MAX = 4  # at most this many texels around a hot texel are refined with it
 
 
 # Plans kept for reuse (bytes): a plan depends on the two shapes only, so a batch converting
-# many maps of one size builds it once. 32 bytes per destination texel (50 MB for a 512 cube),
-# of which a one-tap texel's 12 (its code and tap) are all that a conversion reads for it.
+# many maps of one size builds it once. 12 bytes per one-tap texel and 44 per texel of several
+# taps (24 MB for 2048x1024 -> 512 cube).
 PLAN_CACHE_BYTES = 256 << 20
 # Destination rows per thread of the plan kernel: each band maps one corner row more than it
 # has rows (3 % more mappings at 32), and keeps its two corner rows in cache.
 PLAN_BAND = 32
+SIDE_ROWS_MAX = 1 << 24  # a side-table row is named by a float32 in `start`: exact below 2^24
 _plans = OrderedDict()
 _plans_lock = threading.Lock()
 
 
 class Plan:
-    """What resample needs of a (source shape, destination shape) pair, radiance aside: per
-    destination texel a packed code (-1: the exact path) and the first tap, and for texels of
-    several taps the steps between them and the weight of the coarser level (kernels/resample.py
-    `plan`). Read-only once built, shared between threads."""
+    """What resample needs of a (source shape, destination shape) pair, radiance aside
+    (kernels/resample.py `plan`, `apply`): per destination texel a packed code (-1: the exact
+    path) and, for a one-tap texel, its tap (12 bytes); for a texel of several taps its first tap,
+    the steps between taps and the weight of the coarser level, in side tables (32 bytes) whose
+    row `start` holds. Read-only once built, shared between threads; the same arrays are what is
+    kept on disk (bake/plan_store.py), so reading a plan back is one read per array."""
 
-    def __init__(self, code, start, steps, blend):
-        self.code, self.start, self.steps, self.blend = code, start, steps, blend
-        self.nbytes = sum(a.capacity for a in (code, start, steps, blend))
+    def __init__(self, code, start, side_a, side_b):
+        wp = runtime.warp()
+        view = lambda a, t: wp.array(a, dtype=t, device="cpu", copy=False)  # noqa: E731
+        self.arrays = {"code": code, "start": start, "side_a": side_a, "side_b": side_b}
+        self._args = [view(code, wp.int32), view(start, wp.vec2), view(side_a, wp.vec4), view(side_b, wp.vec4)]
+        self.nbytes = sum(a.nbytes for a in self.arrays.values())
         self.unsaved = None  # the key under which it is still to be written to disk
 
+    @staticmethod
+    def compact(code, start, steps, blend):
+        """A Plan from the plan kernel's per-texel output: the texels of several taps (their
+        code is not pack_code(face, 1, 1, 0, 0)) move their taps into the side tables."""
+        one = (code & ~7) == ((1 << 3) | (1 << 11))
+        idx = np.nonzero((code >= 0) & ~one)[0]
+        if idx.size > SIDE_ROWS_MAX:  # rows past float32's exact integers take the exact path
+            code[idx[SIDE_ROWS_MAX:]] = -1
+            idx = idx[:SIDE_ROWS_MAX]
+        side_a = np.concatenate([start[idx], steps[idx, :2]], axis=1)
+        side_b = np.concatenate([steps[idx, 2:], blend[idx, None], np.zeros((idx.size, 1), np.float32)], axis=1)
+        start[idx] = np.stack([np.arange(idx.size, dtype=np.float32), np.zeros(idx.size, np.float32)], axis=1)
+        return Plan(code, start, np.ascontiguousarray(side_a), np.ascontiguousarray(side_b))
+
     def save(self):
-        """Write a newly built plan to disk on a thread of its own (bake/plan_store.py), once:
-        after the conversion that built it, so that the write does not take a core from it.
-        Stored: every texel's code and first tap, and the steps and blend of the texels with
-        several taps only (12 bytes per one-tap texel)."""
+        """Write a newly built plan to disk on a thread of its own, once: after the conversion
+        that built it, so that the write does not take a core from it."""
         key, self.unsaved = self.unsaved, None
-        if key is None:
-            return
-        code, start, steps, blend = (a.numpy() for a in self.args())
-        one = (code & ~7) == ((1 << 3) | (1 << 11))  # pack_code(face, 1, 1, 0, 0)
-        idx = np.nonzero((code >= 0) & ~one)[0].astype(np.int32)
-        plan_store.keep_later(("plan", *key), {"code": code, "start": start, "idx": idx, "steps": steps[idx], "blend": blend[idx]})
+        if key is not None:
+            plan_store.keep_later(("plan", *key), self.arrays)
 
     @staticmethod
     def load(key, n):
         """The plan for `key` (n texels) kept on disk by an earlier run, or None."""
-        got = plan_store.load(("plan", *key), {"code": (np.int32, (n,)), "start": (np.float32, (n, 2)), "idx": (np.int32, (None,)),
-                                               "steps": (np.float32, (None, 4)), "blend": (np.float32, (None,))})
-        if got is None:
+        got = plan_store.load(("plan", *key), {"code": (np.int32, (n,)), "start": (np.float32, (n, 2)),
+                                               "side_a": (np.float32, (None, 4)), "side_b": (np.float32, (None, 4))})
+        if got is None or len(got["side_a"]) != len(got["side_b"]):
             return None
-        idx = got["idx"]
-        if not (len(got["steps"]) == len(got["blend"]) == len(idx)) or (idx.size and (idx.min() < 0 or idx.max() >= n)):
+        # every side-table row a texel of several taps names must exist
+        code, rows = got["code"], got["start"][:, 0]
+        one = (code & ~7) == ((1 << 3) | (1 << 11))
+        multi = (code >= 0) & ~one
+        if multi.any() and not (rows[multi].min() >= 0 and rows[multi].max() < len(got["side_a"])):
             return None
-        # one-tap texels' steps and blend are never read (their code says one tap): left unset
-        steps, blend = np.empty((n, 4), np.float32), np.empty(n, np.float32)
-        steps[idx], blend[idx] = got["steps"], got["blend"]
-        wp = runtime.warp()
-        arrays = (got["code"], got["start"], steps, blend)
-        return Plan(*(wp.array(a, dtype=t, device="cpu", copy=False) for a, t in zip(arrays, (wp.int32, wp.vec2, wp.vec4, float))))
+        return Plan(code, got["start"], got["side_a"], got["side_b"])
 
     def args(self):
-        return [self.code, self.start, self.steps, self.blend]
+        return list(self._args)
 
 
 def plan_key(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int):
@@ -103,7 +115,7 @@ def make_plan(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: 
     src_texels = float(env.width * env.height)
     args = [shape, scratch, src_texels, w, h, float(density), int(n_max), PLAN_BAND, code, start, steps, blend]
     runtime.launch_split(plan, bands, args)
-    return Plan(code, start, steps, blend)
+    return Plan.compact(code.numpy(), start.numpy(), steps.numpy(), blend.numpy())
 
 
 def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int, build):

@@ -415,9 +415,9 @@ def make_resample(src: str, dst: str):
             density: float,
             n_max: int,
             code: wp.array(dtype=wp.int32),  # plan()
-            start: wp.array(dtype=wp.vec2),
-            steps: wp.array(dtype=wp.vec4),
-            blend: wp.array(dtype=float),
+            start: wp.array(dtype=wp.vec2),  # one-tap texels: the tap; others: (their row in side_a / side_b, 0)
+            side_a: wp.array(dtype=wp.vec4),  # per texel of several taps: first tap (u, v), step along e1
+            side_b: wp.array(dtype=wp.vec4),  # step along e2, weight of level l0 + 1, 0
             todo: wp.array(dtype=wp.int32),  # texels to compute exactly, with the full box (refinement)
             omega: wp.array(dtype=float),  # destination texel solid angles
             out: wp.array(dtype=wp.vec3),
@@ -456,8 +456,10 @@ def make_resample(src: str, dst: str):
                         n2 = (cd >> 11) & CODE_MAX_TAPS
                         l0 = (cd >> 19) & 31
                         two = (cd >> 24) & 1
-                        t1 = steps[i]
-                        tt = blend[i]
+                        k = int(t0[0])
+                        sa = side_a[k]
+                        t1 = side_b[k]
+                        tt = t1[2]
                         wa = chain.width[l0]
                         ha = chain.height[l0]
                         ba = chain.offset[l0] + sf * (ha + 2 * pad) * (wa + 2 * pad)
@@ -467,8 +469,8 @@ def make_resample(src: str, dst: str):
                         bb = chain.offset[lb] + sf * (hb + 2 * pad) * (wb + 2 * pad)
                         acc = wp.vec3(0.0)
                         for j in range(n1):
-                            tx = t0[0] + float(j) * t1[0]
-                            ty = t0[1] + float(j) * t1[1]
+                            tx = sa[0] + float(j) * sa[2]
+                            ty = sa[1] + float(j) * sa[3]
                             for q in range(n2):
                                 # inside level l0's padding by plan's test, and so inside the
                                 # coarser level's too
@@ -476,8 +478,8 @@ def make_resample(src: str, dst: str):
                                 if two != 0:
                                     ct = ct * (1.0 - tt) + tap_inside(chain.data, bb, wb + 2 * pad, wb, hb, pad, tx, ty) * tt
                                 acc += ct
-                                tx += t1[2]
-                                ty += t1[3]
+                                tx += t1[0]
+                                ty += t1[1]
                         c = acc / float(n1 * n2)
                 out[i] = c
                 pw = omega[i] * (wp.abs(c[0]) + wp.abs(c[1]) + wp.abs(c[2]))

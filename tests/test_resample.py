@@ -211,8 +211,12 @@ def test_plan_cache_stays_within_its_budget(monkeypatch):
 
     env = smooth_env(h=32, w=64)
     clear_plans()
-    size_of = lambda n: 6 * n * n * 32  # noqa: E731 - bytes of a cube plan: code, vec2, vec4, float
-    monkeypatch.setattr(rs, "PLAN_CACHE_BYTES", size_of(16) + size_of(12))
+    sizes = {}
+    for n in (8, 12, 16):
+        resample(env, "cube", n)
+        sizes[n] = next(p.nbytes for k, p in rs._plans.items() if k[5] == n)
+    clear_plans()
+    monkeypatch.setattr(rs, "PLAN_CACHE_BYTES", sizes[12] + sizes[16])
     for n in (8, 12, 16):
         resample(env, "cube", n)
     kept = [k[5] for k in rs._plans]
@@ -398,3 +402,26 @@ def test_atan2_fast_matches_numpy():
     err = np.abs(out.numpy() - want)
     err = np.minimum(err, 2 * np.pi - err)  # -pi and pi are the same angle
     assert err.max() < 3e-7, err.max()
+
+
+def test_side_table_overflow_takes_the_exact_path(monkeypatch):
+    """Texels of several taps past SIDE_ROWS_MAX side-table rows are filtered by the exact path:
+    the same footprint's variance-matched box from mapped sub-samples, so the map changes only
+    by the two filters' difference on a smooth environment (measured 1.2e-3; bound 3e-3)."""
+    import bake.resample as rs
+
+    env = smooth_env(h=128, w=256)
+    clear_plans()
+    normal = resample(env, "cube", 48).data
+    (plan,) = rs._plans.values()
+    rows = len(plan.arrays["side_a"])
+    assert rows > 100  # the polar faces' stretched footprints
+    monkeypatch.setattr(rs, "SIDE_ROWS_MAX", 10)
+    clear_plans()
+    capped = resample(env, "cube", 48).data
+    (plan,) = rs._plans.values()
+    assert len(plan.arrays["side_a"]) == 10
+    assert np.isfinite(capped).all()
+    err = np.abs(capped - normal).max() / np.abs(normal).max()
+    assert 0 < err < 3e-3, err
+    clear_plans()

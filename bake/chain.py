@@ -21,7 +21,7 @@ def empty(n, dtype):
     """An uninitialised CPU warp array of n elements backed by numpy memory. numpy asks the
     kernel for transparent huge pages on large blocks (madvise), so first touching tens of MB
     costs ~2.5x less in page faults than warp's own allocation (measured 14 vs 34 ms for 50 MB):
-    a conversion writes ~70 MB of fresh chain, corner grid and output."""
+    a conversion writes ~60 MB of fresh chain, plan and output."""
     wp = runtime.warp()
     width = {wp.vec2: 2, wp.vec3: 3, wp.vec4: 4}.get(dtype, 1)
     np_dtype = {wp.int32: np.int32, wp.float64: np.float64}.get(dtype, np.float32)

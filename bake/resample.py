@@ -37,6 +37,12 @@ _plans = OrderedDict()
 _plans_lock = threading.Lock()
 
 
+def several_taps(code):
+    """Which texels of a plan's codes read more than one tap (or a second level): every fast-path
+    code but kernels/resample.py's pack_code(face, 1, 1, 0, 0)."""
+    return (code >= 0) & ((code & ~7) != ((1 << 3) | (1 << 11)))
+
+
 class Plan:
     """What resample needs of a (source shape, destination shape) pair, radiance aside
     (kernels/resample.py `plan`, `apply`): per destination texel a packed code (-1: the exact
@@ -57,8 +63,7 @@ class Plan:
     def compact(code, start, steps, blend):
         """A Plan from the plan kernel's per-texel output: the texels of several taps (their
         code is not pack_code(face, 1, 1, 0, 0)) move their taps into the side tables."""
-        one = (code & ~7) == ((1 << 3) | (1 << 11))
-        idx = np.nonzero((code >= 0) & ~one)[0]
+        idx = np.nonzero(several_taps(code))[0]
         if idx.size > SIDE_ROWS_MAX:  # rows past float32's exact integers take the exact path
             code[idx[SIDE_ROWS_MAX:]] = -1
             idx = idx[:SIDE_ROWS_MAX]
@@ -83,8 +88,7 @@ class Plan:
             return None
         # every side-table row a texel of several taps names must exist
         code, rows = got["code"], got["start"][:, 0]
-        one = (code & ~7) == ((1 << 3) | (1 << 11))
-        multi = (code >= 0) & ~one
+        multi = several_taps(code)
         if multi.any() and not (rows[multi].min() >= 0 and rows[multi].max() < len(got["side_a"])):
             return None
         return Plan(code, got["start"], got["side_a"], got["side_b"])
@@ -132,7 +136,7 @@ def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, lev
     if p is None:
         p = build()
         if plan_store.enabled() and n >= plan_store.MIN_TEXELS:
-            p.unsaved = key  # written by resample once its conversion is done (save_plan)
+            p.unsaved = key  # written by resample once its conversion is done (Plan.save)
     with _plans_lock:
         if p.nbytes <= PLAN_CACHE_BYTES:
             _plans[key] = p

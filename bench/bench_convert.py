@@ -119,7 +119,7 @@ def paired(bake_fn, bake_setup, other_fn, runs=5):
 
 def breakdown(env, size=512, runs=5):
     """One-thread CPU seconds of the stages of bake's lat-long -> cube (best of `runs`): the
-    chain build, the plan (corner grid and per-texel taps: shapes only), applying the plan to
+    chain build, the plan (corner mapping and per-texel taps: shapes only), applying the plan to
     the chain, and the rest of `resample` (refinement of hot texels, numpy glue), as ns per
     output texel."""
     from bake import resample as rs

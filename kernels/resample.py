@@ -104,16 +104,16 @@ def _memo(key, build):
 
 
 def make_resample(src: str, dst: str):
-    """(corners, plan, apply, ring) kernels for one (source, destination) layout pair.
+    """(plan, apply, ring) kernels for one (source, destination) layout pair.
 
-    `corners` maps the destination's texel-corner grid to source coordinates once; `plan`
-    turns each texel's four corners into its fast-path taps (a packed code, the first tap and
-    the steps between taps), or marks it for the exact path where the corners do not describe
-    a small parallelogram inside one source face; `apply` reads the chain through those taps,
-    or maps each sub-sample exactly (`exact`, also used for the hot-texel refinement). The
-    corners and the plan depend on the two layouts' shapes only, so a plan serves every
-    conversion between the same shapes (bake/resample.py keeps a few). `ring` finds the
-    texels around hot ones for the refinement.
+    `plan` maps the destination's texel corners to source coordinates (`corner_row`, a row at
+    a time) and turns each texel's four corners into its fast-path taps (a packed code, the
+    first tap and the steps between taps), or marks it for the exact path where the corners do
+    not describe a small parallelogram inside one source face; `apply` reads the chain through
+    those taps, or maps each sub-sample exactly (`exact`, also used for the hot-texel
+    refinement). The plan depends on the two layouts' shapes only, so it serves every
+    conversion between the same shapes (bake/resample.py keeps it). `ring` finds the texels
+    around hot ones for the refinement.
     """
 
     def build():

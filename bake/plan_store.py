@@ -93,29 +93,39 @@ def load(key, expect):
 
 
 def _load(path, key, expect):
+    # The arrays are mapped from the file, not copied (read-only, copy-on-write: the page cache
+    # serves them); the file is only ever replaced by a rename or removed, never rewritten in
+    # place, so a mapping stays valid for as long as it is used.
     try:
         f = open(path, "rb")
     except OSError:
         return None
     with f:
-        head = json.loads(f.readline())
+        line = f.readline()
+        head = json.loads(line)
         if head.get("format") != FORMAT or head.get("key") != repr(key):
             return None
         listed = head["arrays"]
         if [name for name, _, _ in listed] != list(expect):
             return None
-        out, crc = {}, 0
+        size = os.fstat(f.fileno()).st_size
+        out, crc, offset = {}, 0, len(line)
         for name, dtype, shape in listed:
             want_dtype, want_shape = expect[name]
             if np.dtype(dtype) != np.dtype(want_dtype) or len(shape) != len(want_shape):
                 return None
             if any(w is not None and s != w for s, w in zip(shape, want_shape)) or min(shape, default=0) < 0:
                 return None
-            a = np.empty(shape, dtype)
-            if f.readinto(a) != a.nbytes:
+            nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+            if offset + nbytes + 4 > size:
                 return None
+            a = np.memmap(f, dtype=dtype, mode="c", offset=offset, shape=tuple(shape)) if nbytes else np.empty(shape, dtype)
             crc = zlib.crc32(a, crc)
             out[name] = a
+            offset += nbytes
+        if size != offset + 4:
+            return None
+        f.seek(offset)
         if f.read() != crc.to_bytes(4, "little"):
             return None
     os.utime(path)  # most recently used

@@ -35,14 +35,12 @@ def texel_weights(layout: str, h: int, w: int):
     memory and on disk (bake/plan_store.py): they depend on the shape only, and computing them
     costs as much as a small conversion."""
     n = layouts.get(layout).faces * h * w
-    key = ("texel_weights", layout, h, w)
-    got = plan_store.load(key, {"omega": (np.float32, (n,))}) if n >= plan_store.MIN_TEXELS else None
-    if got is not None:
-        return _warp_view(got["omega"])
-    omega = np.ascontiguousarray(layouts.get(layout).texel_solid_angle(h, w).reshape(-1), np.float32)
-    if n >= plan_store.MIN_TEXELS:
-        plan_store.keep_later(key, {"omega": omega})
-    return _warp_view(omega)
+
+    def compute():
+        return {"omega": np.ascontiguousarray(layouts.get(layout).texel_solid_angle(h, w).reshape(-1), np.float32)}
+
+    got = plan_store.fetch(("texel_weights", layout, h, w), n, {"omega": (np.float32, (n,))}, compute)
+    return _warp_view(got["omega"])
 
 
 def _warp_view(a):
@@ -75,23 +73,22 @@ def level_weights(layout: str, faces: int, h: int, w: int, pad: int = PAD):
     They depend on the shape only, so they are computed once (float64 sums, numpy) and shared."""
     shapes, offsets = level_layout(faces, h, w, pad)
     sizes = [faces * (lh + 2 * pad) * (lw + 2 * pad) for lh, lw in shapes]
+
+    def compute():
+        weight = np.zeros(sum(sizes), np.float32)
+        omega = layouts.get(layout).texel_solid_angle(h, w)
+        for (lh, lw), off, size in zip(shapes, offsets, sizes):
+            if (lh, lw) != omega.shape[1:]:
+                # the sum of each 2x2 block of children (a child past an odd edge weighs zero)
+                if omega.shape[1] % 2 or omega.shape[2] % 2:
+                    omega = np.pad(omega, ((0, 0), (0, omega.shape[1] % 2), (0, omega.shape[2] % 2)))
+                omega = (omega[:, 0::2, 0::2] + omega[:, 0::2, 1::2]) + (omega[:, 1::2, 0::2] + omega[:, 1::2, 1::2])
+            weight[off : off + size].reshape(faces, lh + 2 * pad, lw + 2 * pad)[:, pad : pad + lh, pad : pad + lw] = omega
+        return {"weight": weight}
+
     key = ("level_weights", layout, faces, h, w, pad)
-    big = faces * h * w >= plan_store.MIN_TEXELS
-    got = plan_store.load(key, {"weight": (np.float32, (sum(sizes),))}) if big else None
-    if got is not None:
-        return shapes, offsets, _warp_view(got["weight"])
-    weight = np.zeros(sum(sizes), np.float32)
-    omega = layouts.get(layout).texel_solid_angle(h, w)
-    for (lh, lw), off, size in zip(shapes, offsets, sizes):
-        if (lh, lw) != omega.shape[1:]:
-            # the sum of each 2x2 block of children (a child past an odd edge weighs zero)
-            if omega.shape[1] % 2 or omega.shape[2] % 2:
-                omega = np.pad(omega, ((0, 0), (0, omega.shape[1] % 2), (0, omega.shape[2] % 2)))
-            omega = (omega[:, 0::2, 0::2] + omega[:, 0::2, 1::2]) + (omega[:, 1::2, 0::2] + omega[:, 1::2, 1::2])
-        weight[off : off + size].reshape(faces, lh + 2 * pad, lw + 2 * pad)[:, pad : pad + lh, pad : pad + lw] = omega
-    if big:
-        plan_store.keep_later(key, {"weight": weight})
-    return shapes, offsets, _warp_view(weight)
+    got = plan_store.fetch(key, faces * h * w, {"weight": (np.float32, (sum(sizes),))}, compute)
+    return shapes, offsets, _warp_view(got["weight"])
 
 
 def build_chain(env: EnvMap, max_levels=None, pad=PAD, weights=None):

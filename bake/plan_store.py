@@ -132,6 +132,18 @@ def _load(path, key, expect):
     return out
 
 
+def fetch(key, texels, expect, compute):
+    """{name: array}: kept under `key` by an earlier run, else compute() (then written on a
+    thread of its own). Tables of fewer than MIN_TEXELS texels are computed, never kept."""
+    if texels < MIN_TEXELS:
+        return compute()
+    got = load(key, expect)
+    if got is None:
+        got = compute()
+        keep_later(key, got)
+    return got
+
+
 def keep(key, arrays):
     """Write {name: array} under `key`. Nothing that goes wrong here is an error (a read-only or
     full cache, ...): the next run computes the tables again."""

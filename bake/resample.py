@@ -39,8 +39,10 @@ _plans_lock = threading.Lock()
 
 def several_taps(code):
     """Which texels of a plan's codes read more than one tap (or a second level): every fast-path
-    code but kernels/resample.py's pack_code(face, 1, 1, 0, 0)."""
-    return (code >= 0) & ((code & ~7) != ((1 << 3) | (1 << 11)))
+    code but a one-tap one (kernels/resample.py ONE_TAP)."""
+    from bake.kernels.resample import ONE_TAP
+
+    return (code >= 0) & ((code & ~7) != ONE_TAP)
 
 
 class Plan:

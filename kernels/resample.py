@@ -72,6 +72,9 @@ TAP_DENSITY = wp.constant(1.0)
 # (8 bits each, so at most CODE_MAX_TAPS; a footprint that needs more goes the exact path),
 # level l0 (5 bits) and whether level l0 + 1 is blended in (1 bit).
 CODE_MAX_TAPS = wp.constant(255)
+# pack_code(face, 1, 1, 0, 0) without its face: the code of every one-tap texel (bake/resample.py
+# tells those from the others on the host by it).
+ONE_TAP = (1 << 3) | (1 << 11)
 
 
 @wp.func
@@ -404,7 +407,6 @@ def make_resample(src: str, dst: str):
                 r = f * h + y
                 vc = (float(y) + 0.5) / float(h)
                 plan_row(chain, scratch, top, bot, r, f, w, h, vc, area_scale, sw, sh, isw, ish, rx0, ry0, pad, density, n_max, code, start, steps, blend)
-
 
         @wp.kernel(module="unique")
         def apply(

@@ -174,8 +174,8 @@ def main():
         return py360convert.c2e(cube, h=1024, w=2048, mode="bilinear", cube_format="horizon")
 
     def written(out):
-        # a first call's time includes writing its plan and shape tables (on a thread of its own, after the
-        # conversion: in a CLI run it overlaps writing the output file)
+        # a first call's time includes writing its plan and shape tables (on a thread of its
+        # own, after the conversion: in a CLI run it overlaps writing the output file)
         plan_store.wait()
         return out
 

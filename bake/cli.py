@@ -121,11 +121,22 @@ def main(argv=None):
     sys.exit as usual; from the command line (argv None) it flushes and leaves through
     os._exit once its work is done, which spares the interpreter's teardown of warp and its
     loaded kernel modules (0.1-0.3 s of a `bake specular` run) -- unless a non-daemon thread is
-    still running, which the normal exit would wait for."""
+    still running, which the normal exit would wait for.
+
+    SIGTERM (CI's `timeout`, `kill`) and SIGHUP unwind the command as Ctrl-C does, so every
+    write in progress removes its temporary file (bake.fileio); the exit status is then 128 +
+    the signal's number (143 for SIGTERM, 129 for SIGHUP; 130 for Ctrl-C)."""
+    previous = _catch_signals()
     try:
         _main(argv)
     except SystemExit as exc:
         code = exc.code
+        if _signalled or code == 130:  # interrupted: remove what a write could not (see bake.fileio)
+            from bake import fileio
+
+            fileio.remove_live()
+            if _signalled and code == 130:
+                code = exc.code = 128 + _signalled
         if "bake.plan_store" in sys.modules:  # resampling plans still being written to the cache
             sys.modules["bake.plan_store"].wait()
         if argv is not None or any(t.is_alive() and not t.daemon for t in threading.enumerate()
@@ -141,6 +152,43 @@ def main(argv=None):
             except (OSError, ValueError):  # a closed pipe (`bake --help | head`): nothing to flush to
                 pass
         os._exit(code or 0)
+    finally:
+        _restore_signals(previous)
+
+
+_signalled = 0  # the signal (SIGTERM / SIGHUP) that is unwinding the command, 0 when none
+
+
+def _on_signal(signum, frame):
+    """SIGTERM / SIGHUP -> KeyboardInterrupt in the main thread (reported `error: interrupted`).
+    Only the first: a second one while the command unwinds would cut its cleanup short."""
+    global _signalled
+    if _signalled:
+        return
+    _signalled = signum
+    raise KeyboardInterrupt
+
+
+def _catch_signals():
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}  # signal handlers can only be set from the main thread (an embedding caller's problem)
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and signal.getsignal(sig) in (signal.SIG_DFL, None):
+            previous[sig] = signal.signal(sig, _on_signal)
+    return previous
+
+
+def _restore_signals(previous):
+    import signal
+
+    global _signalled
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    _signalled = 0
 
 
 def _main(argv):

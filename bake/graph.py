@@ -39,7 +39,6 @@ import logging
 import os
 import re
 import shutil
-import tempfile
 import threading
 import time
 import uuid
@@ -202,6 +201,14 @@ class Cache:
         self._sweep()
 
     def _sweep(self):
+        from bake import fileio
+        from bake.runtime import cache_dir
+
+        # entries being built by a process that is gone (kill -9) at once, and the temporaries of
+        # the cache files a run may not write again (a plan or procedural rendering whose product
+        # entry was completed before the kill)
+        for folder in (self.tmp, cache_dir() / "plans", cache_dir() / "procedural"):
+            fileio.sweep(folder)
         now = time.time()
         for p in self.tmp.iterdir():
             with contextlib.suppress(OSError):
@@ -235,7 +242,9 @@ class Cache:
     def put(self, key, fill, replace=False):
         """Build an entry: `fill(folder) -> info dict` writes the files; info.json (with their hashes)
         is written last, then the folder is renamed into place. Returns the entry folder."""
-        work = Path(tempfile.mkdtemp(prefix=f"{key[:12]}.", dir=self.tmp))
+        from bake import fileio
+
+        work = fileio.make_temp_dir(self.tmp, key[:12])  # named after its process: swept once that is gone
         try:
             info = fill(work) or {}
             hashes = {}
@@ -670,7 +679,14 @@ def _renamed_logs(tmp, out_dir):
 
 
 def materialize(cfg, nodes, cache, res):
-    from bake.fileio import write_bytes
+    """Copy every output from its cache entry into the output folder and write the manifest, as
+    one set (bake.fileio.atomic_set): every changed file is written to a temporary first, and
+    only when all are written are they renamed into place, the manifest last. Guarantee: a
+    failure or signal while the set is written leaves the old outputs and the old manifest as
+    they were and no temporary behind; during the renames (microseconds) the old manifest is
+    already gone, so a manifest present always lists the files beside it (a kill -9 there
+    leaves no manifest; the next run completes the set)."""
+    from bake.fileio import atomic_set, sweep
 
     out_dir = Path(cfg.output_dir)
     try:
@@ -678,47 +694,50 @@ def materialize(cfg, nodes, cache, res):
     except OSError as exc:
         raise BakeError(out_dir, f"cannot create the output folder: {exc.strerror or exc}") from None
     files = []
-    for n in nodes.values():
-        if n.kind not in ("write", "target"):
-            continue
-        e = cache.path(n.key)
-        info = cache.info(n.key)
-        prod = nodes[n.product] if n.kind == "write" else None
-        prod_info = cache.info(prod.key) if prod is not None else None
-        for rel, digest in sorted(info["hashes"].items()):
-            if not rel.startswith("files/"):
+    with atomic_set() as outputs:
+        for n in nodes.values():
+            if n.kind not in ("write", "target"):
                 continue
-            rel_out = rel[len("files/"):]
-            dst = out_dir / rel_out
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            if dst.is_file() and sha256_file(dst) == digest:
-                res.unchanged.append(rel_out)
-            else:
-                write_bytes(dst, (e / rel).read_bytes())
-                res.written.append(rel_out)
-            row = {"path": rel_out, "sha256": digest, "bytes": (e / rel).stat().st_size, "node": n.name, "key": n.key}
-            if prod is not None:
-                row.update(product=prod.name, kind=prod.kind, product_key=prod.key, settings=prod.settings,
-                           error=prod_info.get("error"))
-            else:
-                row.update(product=None, kind="target", inputs={i: nodes[i].key for i in n.inputs}, settings=n.settings,
-                           error=None)
-            files.append(row)
-    manifest = {
-        "bake_version": bake.__version__,
-        "config": cfg.name,
-        "time": "not recorded here (byte-identical manifests); per-node timings are in bake-run.json",
-        "sources": {n.name.split(":", 1)[1]: {"input": n.settings["input"], "key": n.key} for n in nodes.values()
-                    if n.kind == "source"},
-        "products": {n.name: {"kind": n.kind, "key": n.key, "settings": n.settings, "code": code_version(n.kind),
-                              "inputs": n.inputs} for n in nodes.values() if n.cached},
-        "plan": [d.as_dict() for d in cfg.plan],
-        "outputs": sorted(files, key=lambda r: r["path"]),
-    }
-    text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
-    mpath = out_dir / cfg.manifest
-    if not (mpath.is_file() and mpath.read_text(encoding="utf-8") == text):
-        write_bytes(mpath, text.encode("utf-8"))
+            e = cache.path(n.key)
+            info = cache.info(n.key)
+            prod = nodes[n.product] if n.kind == "write" else None
+            prod_info = cache.info(prod.key) if prod is not None else None
+            for rel, digest in sorted(info["hashes"].items()):
+                if not rel.startswith("files/"):
+                    continue
+                rel_out = rel[len("files/"):]
+                dst = out_dir / rel_out
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                sweep(dst.parent)  # an interrupted run's temporaries, even where nothing is rewritten now
+                if dst.is_file() and sha256_file(dst) == digest:
+                    res.unchanged.append(rel_out)
+                else:
+                    outputs.write_bytes(dst, (e / rel).read_bytes())
+                    res.written.append(rel_out)
+                row = {"path": rel_out, "sha256": digest, "bytes": (e / rel).stat().st_size, "node": n.name, "key": n.key}
+                if prod is not None:
+                    row.update(product=prod.name, kind=prod.kind, product_key=prod.key, settings=prod.settings,
+                               error=prod_info.get("error"))
+                else:
+                    row.update(product=None, kind="target", inputs={i: nodes[i].key for i in n.inputs}, settings=n.settings,
+                               error=None)
+                files.append(row)
+        manifest = {
+            "bake_version": bake.__version__,
+            "config": cfg.name,
+            "time": "not recorded here (byte-identical manifests); per-node timings are in bake-run.json",
+            "sources": {n.name.split(":", 1)[1]: {"input": n.settings["input"], "key": n.key} for n in nodes.values()
+                        if n.kind == "source"},
+            "products": {n.name: {"kind": n.kind, "key": n.key, "settings": n.settings, "code": code_version(n.kind),
+                                  "inputs": n.inputs} for n in nodes.values() if n.cached},
+            "plan": [d.as_dict() for d in cfg.plan],
+            "outputs": sorted(files, key=lambda r: r["path"]),
+        }
+        text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
+        mpath = out_dir / cfg.manifest
+        if outputs.targets() or not (mpath.is_file() and mpath.read_bytes() == text.encode("utf-8")):
+            outputs.discard_first(mpath)  # gone before the first rename, back (new) after the last
+            outputs.write_text(mpath, text)
     res.manifest = mpath
 
 

@@ -250,7 +250,16 @@ def _face_files(spec, names, aliases):
             found[name] = hit
         return found
     folder = Path(spec)
-    files = {p.stem.lower(): p for p in folder.iterdir() if p.is_file()}
+    # hidden files (".px.exr", macOS "._px.exr", bake's own ".px.bk....part.exr" temporaries) are
+    # never faces; two files for one face would make the choice depend on the listing order
+    files = {}
+    for p in sorted(folder.iterdir()):
+        if p.name.startswith(".") or not p.is_file():
+            continue
+        if p.stem.lower() in files and any(p.stem.lower() in aliases.get(n, (n,)) for n in names):
+            raise InputError(folder, f"two files for face {p.stem.lower()}: {files[p.stem.lower()].name} and {p.name} "
+                                     f"(expected one)")
+        files[p.stem.lower()] = p
     for name in names:
         hit = next((files[a] for a in aliases.get(name, (name,)) if a in files), None)
         if hit is None:

@@ -26,7 +26,11 @@ class _Group(click.Group):
         mods = _discover()
         if name not in mods:
             return None
-        return importlib.import_module(f"bake.commands.{mods[name]}").command
+        cmd = importlib.import_module(f"bake.commands.{mods[name]}").command
+        if not getattr(cmd, "_bake_gated", False):
+            cmd.callback = _gated(cmd, cmd.callback)
+            cmd._bake_gated = True
+        return cmd
 
     def format_commands(self, ctx, formatter):
         """`bake --help`'s command list, from each module's source (ast) instead of importing it:
@@ -82,6 +86,35 @@ def _static_help(module):
     return None
 
 
+def _gated(cmd, callback):
+    """Run the output gate across a command's arguments before the command itself: every value of
+    an OutputPath parameter against every value of an InputSpec parameter and against each other
+    (bake.gates.outputs.check). The per-value checks already ran when click converted them."""
+    import functools
+
+    from bake.commands._common import InputSpec, OutputPath
+
+    ins = [p.name for p in cmd.params if isinstance(p.type, InputSpec)]
+    outs = [p.name for p in cmd.params if isinstance(p.type, OutputPath)]
+
+    @functools.wraps(callback)
+    def run(*args, **kwargs):
+        if outs:
+            from bake.gates import outputs
+
+            def values(names):
+                got = []
+                for n in names:
+                    v = kwargs.get(n)
+                    got += [str(x) for x in (v if isinstance(v, (list, tuple)) else [v]) if x is not None]
+                return got
+
+            outputs.check(values(outs), values(ins))
+        return callback(*args, **kwargs)
+
+    return run
+
+
 def _discover():
     """Command name -> module name, without importing the modules (keeps `--help` fast)."""
     found = {}
@@ -92,13 +125,32 @@ def _discover():
     return found
 
 
+def _memory_budget(ctx, param, value):
+    if value is not None:
+        from bake.gates.budget import ENV, parse_bytes
+
+        try:
+            parse_bytes(value)
+        except BakeError as exc:  # a bad option value is a usage error (exit status 2)
+            raise click.BadParameter(exc.what, ctx=ctx, param=param) from None
+        os.environ[ENV] = value  # also read by batch worker processes
+    return value
+
+
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="bake")
+@click.option("--memory-budget", metavar="SIZE", default=None, expose_value=False, callback=_memory_budget,
+              help="Refuse work whose memory estimate exceeds SIZE (e.g. 8G; default: half the physical memory, "
+                   "or $BAKE_MEMORY_BUDGET).")
 def cli():
     """Bake image-based lighting assets: layouts, specular chains, irradiance, BRDF tables.
 
     Any input may be a file OpenImageIO reads or a built-in procedural environment such as
     `procedural:sky`, `procedural:uniform`, `procedural:direction` or `procedural:axes`.
+
+    Exit status: 0 done; 1 bad input, settings or output (one `error:` line on stderr); 2 a
+    usage error (unknown option, bad value); 70 an internal error (a bug: one line, the
+    traceback with BAKE_DEBUG=1); 130 interrupted; 143 terminated (SIGTERM).
     """
 
 
@@ -201,9 +253,12 @@ def _main(argv):
     except click.exceptions.Abort:
         click.echo("error: interrupted", err=True)
         sys.exit(130)
+    except click.UsageError as exc:
+        click.echo(f"error: {_usage_line(exc)}", err=True)
+        sys.exit(2)
     except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
+        click.echo(f"error: {_one_line(exc.format_message())}", err=True)
+        sys.exit(exc.exit_code or 1)
     except KeyboardInterrupt:
         click.echo("error: interrupted", err=True)
         sys.exit(130)
@@ -212,7 +267,28 @@ def _main(argv):
         what = exc.strerror or str(exc)
         click.echo(f"error: {where}: {what}" if where else f"error: {what}", err=True)
         sys.exit(1)
+    except MemoryError:
+        click.echo("error: out of memory (expected smaller sizes; --memory-budget refuses such work before it "
+                   "starts)", err=True)
+        sys.exit(1)
+    except Exception as exc:  # a bug: one line, never a traceback (BAKE_DEBUG=1 shows it)
+        if os.environ.get("BAKE_DEBUG"):
+            raise
+        click.echo(f"error: internal error: {type(exc).__name__}: {_one_line(str(exc))} (a bug in bake; "
+                   "BAKE_DEBUG=1 shows the traceback)", err=True)
+        sys.exit(70)
     sys.exit(0)
+
+
+def _one_line(text):
+    return " ".join(str(text).split())
+
+
+def _usage_line(exc):
+    """A click usage error as one line: `bake convert: <message> (see 'bake convert --help')`."""
+    ctx = exc.ctx
+    path = ctx.command_path if ctx is not None else "bake"
+    return f"{path}: {_one_line(exc.format_message())} (see '{path} --help')"
 
 
 if __name__ == "__main__":

@@ -48,6 +48,9 @@ def load(spec, from_layout=None, nonfinite="error", colorspace=None, working="li
         raise InputError("--nonfinite", f"unknown policy {nonfinite!r} (expected one of {', '.join(NONFINITE_POLICIES)})")
     if from_layout is not None and from_layout not in FROM_CHOICES:
         raise InputError("--from", f"unknown layout {from_layout!r} (expected one of {', '.join(FROM_CHOICES)})")
+    from bake.gates import inputs
+
+    inputs.check(spec, size=size)
     if spec.startswith("procedural:"):
         from bake import procedural
 
@@ -70,22 +73,33 @@ def read_image(path, colorspace=None, working="lin_rec709"):
     """(H, W, 3) float32 linear pixels in the working space and what was assumed about them."""
     import OpenImageIO as oiio
 
+    from bake.gates import budget, inputs, outputs
+
     path = Path(path)
-    if not path.exists():
-        raise InputError(path, "file does not exist (expected an image file, a folder of faces or procedural:NAME)")
-    if path.stat().st_size == 0:
+    st = inputs.check_file(path, "expected an image file, a folder of faces or procedural:NAME")
+    if st.st_size == 0:
         raise InputError(path, "file is empty (expected an image OpenImageIO reads)")
-    inp = oiio.ImageInput.open(str(path))
+    outputs.protect(path)
+    try:
+        inp = oiio.ImageInput.open(str(path))
+    except (UnicodeDecodeError, RuntimeError, ValueError) as exc:  # OIIO's error text is not always UTF-8
+        raise InputError(path, f"cannot read image: {_oiio_error(exc)} (expected a format OpenImageIO reads)") from None
     if inp is None:
-        raise InputError(path, f"cannot read image: {_oiio_error(oiio.geterror())} (expected a format OpenImageIO reads)")
+        raise InputError(path, f"cannot read image: {_oiio_error(_geterror(oiio))} (expected a format OpenImageIO reads)")
     try:
         spec = inp.spec()
-        if spec.width < 1 or spec.height < 1:
-            raise InputError(path, f"image is {spec.width}x{spec.height} (expected a non-empty image)")
-        pixels = inp.read_image(0, 0, 0, min(spec.nchannels, 4), "float")
-        err = inp.geterror()
+        if spec.width < 1 or spec.height < 1 or spec.nchannels < 1:
+            raise InputError(path, f"image is {spec.width}x{spec.height} with {spec.nchannels} channel(s) "
+                                   "(expected a non-empty image)")
+        budget.check(spec.width * spec.height * max(3, min(spec.nchannels, 4)) * budget.PER_IMAGE_SAMPLE, path,
+                     f"reading a {spec.width}x{spec.height} image")
+        try:
+            pixels = inp.read_image(0, 0, 0, min(spec.nchannels, 4), "float")
+            err = _geterror(inp)
+        except (UnicodeDecodeError, RuntimeError, ValueError) as exc:
+            pixels, err = None, str(exc)
         if pixels is None or err:
-            raise InputError(path, f"cannot read pixels: {_oiio_error(err or oiio.geterror())} (file truncated or corrupt?)")
+            raise InputError(path, f"cannot read pixels: {_oiio_error(err or _geterror(oiio))} (file truncated or corrupt?)")
         fmt = str(spec.format)
         is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
         declared = spec.getattribute("oiio:ColorSpace")
@@ -120,6 +134,14 @@ def read_image(path, colorspace=None, working="lin_rec709"):
         "working_space": target,
     }
     return np.ascontiguousarray(pixels, dtype=np.float32), info
+
+
+def _geterror(obj):
+    """OpenImageIO's error text; it may hold bytes of a corrupt header that are not UTF-8."""
+    try:
+        return obj.geterror()
+    except UnicodeDecodeError as exc:
+        return exc.object.decode("utf-8", "replace") if isinstance(exc.object, bytes) else "unreadable error text"
 
 
 def _oiio_error(msg):

@@ -63,7 +63,9 @@ def _range(value, default=(0.0, 1.0)):
     if isinstance(value, (int, float)):
         return (float(value), float(value))
     lo, hi = float(value[0]), float(value[1])
-    return (min(lo, hi), max(lo, hi))
+    if lo > hi:
+        raise ConfigError("roughness", f"[{lo:g}, {hi:g}] is not a range (expected [min, max] with min <= max)")
+    return (lo, hi)
 
 
 def first_kept_mip(size, r_min, mapping="linear", layout="cube", min_size=1):
@@ -109,6 +111,12 @@ def plan(scene, sources, where="config") -> Plan:
     env_light = lights.get("environment", True)
     area = lights.get("area", [])
     mats = scene["materials"]
+    for i, m in enumerate(mats):  # ranges are [min, max]: a reversed one is a typo, not a range
+        for k in ("roughness", "sheen_roughness"):
+            v = m.get(k)
+            if isinstance(v, list) and len(v) == 2 and v[0] > v[1]:
+                raise ConfigError(where, f"scene.materials[{i}].{k}: [{v[0]:g}, {v[1]:g}] is not a range "
+                                         "(expected [min, max] with min <= max)")
     specular = [m for m in mats if not m.get("diffuse_only", False)]
     sheen = [m for m in mats if m.get("sheen", False)]
     diffuse = [m for m in mats if not m.get("metal", False)]

@@ -160,12 +160,14 @@ def clear_plans():
 
 def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, chain=None, refine=True) -> EnvMap:
     """`env` in layout `to` at `size` (face width; lat-long: the full width)."""
+    from bake.gates import budget
+
+    budget.check_layout_size(to, size, "--size", f"a {to} map of size {size}")  # before any allocation
     wp = runtime.warp()
     from bake.kernels.resample import make_resample
 
     lay = layouts.get(to)
     h, w = lay.face_shape(size)
-    lay.check_size(h, w, "--size")
     n = lay.faces * h * w
     plan_kernel, kernel, ring = make_resample(env.layout, to)
     if chain is not None:

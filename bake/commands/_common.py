@@ -1,4 +1,13 @@
-"""Options shared by the commands that read an environment."""
+"""Options shared by the commands that read an environment, and the gate parameter types.
+
+`InputSpec` and `OutputPath` are the click types of every command's IN and OUT: converting a
+value runs the input gate (bake.gates.inputs) or the output gate's per-path checks, and
+`bake.cli` checks a command's outputs against its inputs before the command runs
+(bake.gates.outputs.check), so a new command that uses these types cannot skip either gate.
+"""
+
+import os
+import stat
 
 import click
 
@@ -22,3 +31,41 @@ def load_input(src, from_layout, nonfinite, colorspace, working_space):
     from bake import ingest
 
     return ingest.load(src, from_layout=from_layout, nonfinite=nonfinite, colorspace=colorspace, working=working_space)
+
+
+class InputSpec(click.ParamType):
+    """An input: a regular file, a folder of faces, a `{face}` pattern or procedural:NAME."""
+
+    name = "input"
+
+    def convert(self, value, param, ctx):
+        from bake.gates import inputs
+
+        inputs.check(value)
+        return str(value)
+
+
+class OutputPath(click.ParamType):
+    """An output file (or a `{face}` / `{level}` / `{table}` pattern): its folder exists and is
+    writable, and it is not a folder or a device that a rename would replace."""
+
+    name = "output"
+
+    def convert(self, value, param, ctx):
+        from bake.errors import BakeError
+        from bake.fileio import check_writable
+
+        value = str(value)
+        if not value.strip() or value.endswith(os.sep):
+            raise BakeError(value or "OUT", "is not a file name (expected a file path such as out/sky.exr)")
+        try:
+            st = os.stat(value)
+        except OSError:
+            st = None
+        if st is not None and not stat.S_ISREG(st.st_mode):
+            from bake.gates.inputs import kind_of
+
+            what = "a folder" if stat.S_ISDIR(st.st_mode) else kind_of(st.st_mode)
+            raise BakeError(value, f"is {what} (expected a regular file to write, or a new name)")
+        check_writable(value)
+        return value

@@ -31,7 +31,7 @@ class Layout:
         if h < 1 or w < 1:
             raise BakeError(where, f"{self.name} size {w}x{h} is empty (expected at least 1x1)")
         if self.even_size and w % 2:
-            raise BakeError(where, f"{self.name} maps need an even size, got {w}x{h}")
+            raise BakeError(where, f"{self.name} maps need an even size, got {w}x{h} (expected an even size)")
 
 
 _REGISTRY = {}

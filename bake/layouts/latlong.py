@@ -23,5 +23,6 @@ LAYOUT = register(
         face_shape=lambda size: (max(size // 2, 1), size),
         texel_solid_angle=texel_solid_angle,
         description="equirectangular panorama, 2:1",
+        even_size=True,  # width = 2 x height: an odd width would write a file that is not 2:1
     )
 )

@@ -376,6 +376,11 @@ def prefilter(
     taps: str = None,
 ) -> SpecularChain:
     """The prefiltered chain of `env` in `layout` with face width `size`, largest level first."""
+    from bake.gates import budget
+
+    if layout in LAYOUTS:  # before any allocation (an unknown layout is refused below)
+        budget.check_layout_size(layout, size, "--size", f"a {layout} specular chain of size {size}",
+                                 per_texel=budget.PER_SPECULAR_TEXEL)
     wp = runtime.warp()
     from bake.chain import build_chain
     from bake.kernels.prefilter import make_exact, make_filtered

@@ -1,0 +1,108 @@
+"""The input gate: what may be read, checked before it is opened.
+
+`check(spec)` accepts a procedural spec (validated by `bake.procedural.parse_spec` without
+rendering), a regular file, a folder (of faces) or a path with `{face}`; anything else that
+exists -- a named pipe, a character or block device, a socket -- is refused, since opening it
+would block forever or read without end. Symbolic links are followed (`os.stat`), so a link to
+/dev/zero is refused as the device it names. Nothing is opened here: `os.stat` of a FIFO does
+not block.
+"""
+
+import os
+import stat
+from pathlib import Path
+
+from bake.errors import InputError
+
+_KINDS = ((stat.S_ISFIFO, "a named pipe"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+EXPECTED = "expected an image file, a folder of faces or procedural:NAME"
+
+
+def kind_of(mode):
+    for test, word in _KINDS:
+        if test(mode):
+            return word
+    return "not a regular file"
+
+
+def check_file(path, expected="expected a regular file"):
+    """`path` exists and is a regular file (after symlinks); returns its os.stat_result."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise InputError(path, f"file does not exist ({expected})") from None
+    except OSError as exc:
+        raise InputError(path, f"cannot be read: {exc.strerror or exc} ({expected})") from None
+    if not stat.S_ISREG(st.st_mode):
+        if stat.S_ISDIR(st.st_mode):
+            raise InputError(path, f"is a folder ({expected})")
+        raise InputError(path, f"is {kind_of(st.st_mode)} ({expected})")
+    return st
+
+
+def check(spec, where=None, size=None):
+    """Validate an input spec before anything reads it (see the module docstring). `size` is the
+    default size of a procedural spec (its own `size=` wins)."""
+    spec = str(spec)
+    where = where or spec
+    if spec.startswith("procedural:"):
+        from bake import procedural
+        from bake.gates import budget
+
+        parse = getattr(procedural, "parse_spec", None)
+        if parse is not None:
+            size = parse(spec, size=size)[2]
+        else:
+            size = size or procedural.DEFAULT_SIZE
+        budget.check(budget.texels("latlong", max(int(size), 2)) * budget.PER_ENV_TEXEL, where,
+                     f"a procedural environment of size {size}")
+        return
+    if "{face}" in spec:
+        folder = Path(spec).parent
+        if not folder.is_dir():
+            raise InputError(where, f"folder {folder} does not exist (expected the faces' folder)")
+        for p in folder.iterdir():
+            if _matches(p.name, Path(spec).name):
+                check_file(p, "expected one regular image file per face")
+        return
+    try:
+        st = os.stat(spec)
+    except FileNotFoundError:
+        raise InputError(where, f"file does not exist ({EXPECTED})") from None
+    except OSError as exc:
+        raise InputError(where, f"cannot be read: {exc.strerror or exc} ({EXPECTED})") from None
+    if stat.S_ISDIR(st.st_mode):
+        for p in Path(spec).iterdir():
+            if not p.name.startswith("."):
+                try:
+                    m = os.stat(p).st_mode
+                except OSError:
+                    continue
+                if not (stat.S_ISREG(m) or stat.S_ISDIR(m)):
+                    raise InputError(p, f"is {kind_of(m)} (expected a folder of regular image files)")
+        return
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(where, f"is {kind_of(st.st_mode)} ({EXPECTED})")
+
+
+def _matches(name, pattern):
+    pre, _, post = pattern.partition("{face}")
+    return name.startswith(pre) and name.endswith(post) and len(name) > len(pre) + len(post) - 1
+
+
+def files_of(spec):
+    """The files an input spec reads (for the output gate's overwrite check), resolved; empty for
+    procedural specs. A folder's files, a `{face}` pattern's matches, or the file itself."""
+    spec = str(spec)
+    if spec.startswith("procedural:"):
+        return []
+    p = Path(spec)
+    if "{face}" in spec:
+        folder = p.parent
+        if not folder.is_dir():
+            return []
+        return [q for q in folder.iterdir() if _matches(q.name, p.name)]
+    if p.is_dir():
+        return [q for q in p.iterdir() if q.is_file()]
+    return [p]

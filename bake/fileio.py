@@ -208,7 +208,13 @@ def _check_dir(path: Path):
 
 
 def _new_temp(path: Path, suffix):
-    """Create (O_EXCL) and register a temporary beside `path`; returns its path."""
+    """Create (O_EXCL) and register a temporary beside `path`; returns its path. Refuses a target
+    that this process has read as an input (bake.gates.outputs.protect), whatever wrote it."""
+    from bake.gates.outputs import protected
+
+    hit = protected(path)
+    if hit is not None:
+        raise BakeError(path, f"would overwrite the input {hit} (expected an output that is not an input)")
     _check_dir(path)
     folder = path.parent if str(path.parent) else Path(".")
     sweep(folder)

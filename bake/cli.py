@@ -246,7 +246,10 @@ def _restore_signals(previous):
 def _main(argv):
     _setup_logging()
     try:
-        cli.main(args=argv, prog_name="bake", standalone_mode=False)
+        from bake.gates.outputs import guard
+
+        with guard():  # no write of this command replaces a file it read
+            cli.main(args=argv, prog_name="bake", standalone_mode=False)
     except BakeError as exc:
         click.echo(f"error: {exc.line()}", err=True)
         sys.exit(1)

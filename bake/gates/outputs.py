@@ -12,6 +12,7 @@ rename anything over a protected file: the last line of defence for side files (
 map beside its JSON, a per-level file) that no validation listed.
 """
 
+import contextlib
 import os
 import threading
 from pathlib import Path
@@ -87,8 +88,29 @@ def confine(rel, root, where):
     return norm
 
 
+_depth = [0]
+
+
+@contextlib.contextmanager
+def guard():
+    """While active (a CLI command, a config run; re-entrant), every input read is protected from
+    being written over; leaving the outermost guard forgets them, so one long-lived process may
+    run independent requests (and library callers outside a guard are not restricted)."""
+    with _lock:
+        _depth[0] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _depth[0] -= 1
+            if _depth[0] == 0:
+                _protected.clear()
+
+
 def protect(path):
     """Register a file read as an input: nothing in this process may be written over it."""
+    if not _depth[0]:
+        return
     ident = _ident(path)
     with _lock:
         _protected[resolved(path)] = ident
@@ -107,7 +129,3 @@ def protected(path):
     return None
 
 
-def clear_protected():
-    """Forget the inputs read so far (a long-lived process between independent requests)."""
-    with _lock:
-        _protected.clear()

@@ -246,10 +246,18 @@ def _restore_signals(previous):
 def _main(argv):
     _setup_logging()
     try:
+        from bake.gates.budget import ENV
         from bake.gates.outputs import guard
 
-        with guard():  # no write of this command replaces a file it read
-            cli.main(args=argv, prog_name="bake", standalone_mode=False)
+        budget = os.environ.get(ENV)  # --memory-budget sets it for this command (and its workers) only
+        try:
+            with guard():  # no write of this command replaces a file it read
+                cli.main(args=argv, prog_name="bake", standalone_mode=False)
+        finally:
+            if budget is None:
+                os.environ.pop(ENV, None)
+            else:
+                os.environ[ENV] = budget
     except BakeError as exc:
         click.echo(f"error: {exc.line()}", err=True)
         sys.exit(1)

@@ -333,7 +333,7 @@ def test_memory_budget_is_stated_and_overridable(tmp_path):
 
 
 @pytest.mark.parametrize("argv", [
-    ["convert"], ["convert", "a", "b"], ["convert", "a", "b", "--to", "nope"], ["nope"], ["convert", "--nope"],
+    ["convert"], ["convert", "procedural:sky", "b.exr"], ["convert", "a", "b", "--to", "nope"], ["nope"], ["convert", "--nope"],
     ["specular", "procedural:sky", "x.exr"], ["specular", "procedural:sky", "x.exr", "--size", "-4"],
     ["dfg", "x.exr", "--size", "many"], ["irradiance", "procedural:sky", "x.json", "--basis"],
 ])

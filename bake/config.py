@@ -26,7 +26,7 @@ from bake.errors import ConfigError
 SCHEMA_PATH = Path(__file__).with_name("schema") / "config.schema.json"
 
 # Quality presets: what `quality = ...` means for each product that has a cost/accuracy knob.
-# specular: bake.products.specular.QUALITY names; dfg: Hammersley points per texel.
+# specular: bake.products.specular.QUALITY names; dfg: integrand evaluations per texel (Gauss-Legendre).
 QUALITY_PRESETS = {
     "draft": {"specular": "draft", "dfg_samples": 192},
     "production": {"specular": "production", "dfg_samples": 768},
@@ -36,11 +36,14 @@ DEFAULT_QUALITY = "production"
 
 # Defaults filled into every product (the schema documents them; the cache keys on the filled values,
 # so `size = 128` written out and left to default hash the same).
+# `overrange` (and `format`, when given) belong to the product's write node, not to its cache entry
+# (bake.graph.build): the range policy of the writers, bake.writers.packing.fit_range.
 DEFAULTS = {
-    "convert": {},
-    "specular": {"layout": "cube", "lobe": "ggx", "min_size": 1, "mapping": "linear", "first_mip": 0},
+    "convert": {"overrange": "error"},
+    "specular": {"layout": "cube", "lobe": "ggx", "min_size": 1, "mapping": "linear", "first_mip": 0,
+                 "overrange": "error"},
     "irradiance": {"bases": ["sh2"], "window": "none", "frame": "yup", "normal": [0.0, 0.0, 1.0], "size": 32,
-                   "report": True},
+                   "report": True, "overrange": "error"},
     "dfg": {"size": 128, "kind": "all"},
     "ltc": {"size": 64},
 }

@@ -123,20 +123,25 @@ class Node:
         return self.kind != "source"
 
 
+# Product keys that only change how its file is written -> their name in the write node's settings
+# (whose "format" is the product type). They key the write node, not the product: changing the
+# range policy or the pixel type rewrites the file; it does not recompute the chain.
+WRITE_SETTINGS = {"packing": "packing", "overrange": "overrange", "format": "pixel_format"}
+
+
 def build(cfg):
     """Config -> {name: Node} in dependency order (sources, products, writes, targets)."""
     nodes = {}
     for sname, s in cfg.sources.items():
         nodes[f"source:{sname}"] = Node(f"source:{sname}", "source", dict(s))
     for pname, p in cfg.products.items():
-        settings = {k: v for k, v in p.items() if k not in ("type", "output", "source", "packing")}
+        settings = {k: v for k, v in p.items() if k not in ("type", "output", "source", *WRITE_SETTINGS)}
         inputs = [f"source:{p['source']}"] if "source" in p else []
         nodes[pname] = Node(pname, p["type"], settings, inputs)
     for pname, p in cfg.products.items():
         if "output" in p:
             ws = {"path": p["output"], "format": p["type"]}
-            if "packing" in p:
-                ws["packing"] = p["packing"]
+            ws.update({w: p[k] for k, w in WRITE_SETTINGS.items() if k in p})
             nodes[f"write:{pname}"] = Node(f"write:{pname}", "write", ws, [pname], product=pname)
     for oname, o in cfg.outputs.items():
         ins = [o["specular"]] + ([o["irradiance"]] if "irradiance" in o else [])
@@ -382,7 +387,8 @@ def _chain_from(entry, info):
 
 
 def write_product(node, entry, info, folder, source_label=None):
-    """Write a product's own output from its cache entry into `folder`/files/<path>."""
+    """Write a product's own output from its cache entry into `folder`/files/<path>, through the
+    writers' range policy (the product's `overrange`, and `format` for EXR pixels)."""
     from bake.envmap import EnvMap
 
     rel = node.settings["path"]
@@ -390,16 +396,18 @@ def write_product(node, entry, info, folder, source_label=None):
     out.parent.mkdir(parents=True, exist_ok=True)
     kind = info["kind"]
     m = info["meta"]
+    overrange = node.settings.get("overrange", "error")
+    fmt = node.settings.get("pixel_format")
     if kind == "convert":
         from bake.writers.envmap import write_envmap
 
         env = EnvMap(m["layout"], _load_npz(entry)["data"])
         packing = m["to"] if m["layout"] == "cube" and m["to"] != "cube" else None
-        write_envmap(str(out), env, packing=packing)
+        write_envmap(str(out), env, packing=packing, fmt=fmt, overrange=overrange)
     elif kind == "specular":
         from bake.commands.specular import write_chain
 
-        write_chain(str(out), _chain_from(entry, info), packing=node.settings.get("packing"))
+        write_chain(str(out), _chain_from(entry, info), packing=node.settings.get("packing"), fmt=fmt, overrange=overrange)
     elif kind == "irradiance":
         from bake.commands import irradiance as cmd
         from bake.writers import tables
@@ -409,7 +417,7 @@ def write_product(node, entry, info, folder, source_label=None):
         data = _load_npz(entry)
         for name, layout in m["maps"].items():
             target = out.with_name(f"{out.stem}.{name}.exr")
-            write_envmap(str(target), EnvMap(layout, data[f"map_{name}"]))
+            write_envmap(str(target), EnvMap(layout, data[f"map_{name}"]), fmt=fmt, overrange=overrange)
             doc["bases"][name]["file"] = target.name
         if out.suffix == ".json":
             tables.write_json(out, doc)

@@ -5,7 +5,8 @@ import time
 
 import click
 
-from bake.commands._common import input_options, load_input
+from bake.commands._common import InputSpec, OutputPath, input_options, load_input
+from bake.commands._output import image_format_option, overrange_option
 from bake.layouts.cube import PACKINGS
 from bake.writers.envmap import TARGETS
 
@@ -29,28 +30,34 @@ def default_size(env, to):
 
 
 @click.command(name="convert")
-@click.argument("src", metavar="IN")
-@click.argument("out", metavar="OUT")
+@click.argument("src", metavar="IN", type=InputSpec())
+@click.argument("out", metavar="OUT", type=OutputPath())
 @click.option("--to", "to", type=click.Choice(TARGETS), required=True, help="Destination layout or cube packing.")
 @click.option("--size", type=click.IntRange(min=1), default=None,
               help="Face width (lat-long: full width). Default keeps the source's texel density.")
 @click.option("--density", type=click.FloatRange(1.0, 16.0), default=2.0, show_default=True,
               help="Sub-samples per source texel side inside each destination texel's footprint.")
 @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops, for PNG/JPEG previews only.")
+@image_format_option
+@overrange_option
 @click.option("--json", "as_json", is_flag=True, help="Print what was done as JSON.")
 @input_options
-def command(src, out, to, size, density, exposure, as_json, from_layout, nonfinite, colorspace, working_space):
+def command(src, out, to, size, density, exposure, fmt, overrange, as_json, from_layout, nonfinite, colorspace,
+            working_space):
     """Convert IN to another layout, filtered by each destination texel's footprint.
 
     OUT's extension picks the format (EXR, HDR, PFM, TIFF; PNG/JPEG as tone-mapped previews).
     Use {face} in OUT for one file per cube face (px nx py ny pz nz) or paraboloid face.
+    Values OUT cannot hold fail (--overrange clamp clamps them; --format rgba32f keeps them in EXR).
     """
     from bake.resample import resample
     from bake.writers.envmap import write_envmap
+    from bake.writers.image import pixel_type
 
     from bake.fileio import check_writable
 
     check_writable(out)
+    pixel_type(out, fmt)  # a --format OUT cannot have fails before any work
     t0 = time.perf_counter()
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
@@ -58,7 +65,8 @@ def command(src, out, to, size, density, exposure, as_json, from_layout, nonfini
     size = size or default_size(env, to)
     result = resample(env, layout, size, density=density)
     t2 = time.perf_counter()
-    files = write_envmap(out, result, packing=to if layout == "cube" and to != "cube" else None, exposure=exposure)
+    files = write_envmap(out, result, packing=to if layout == "cube" and to != "cube" else None, exposure=exposure,
+                         fmt=fmt, overrange=overrange)
     t3 = time.perf_counter()
     before, after = env.mean_radiance(), result.mean_radiance()
     summary = {

@@ -2,8 +2,9 @@
 
 The output format follows OUT's extension: .ktx2 / .dds (a 2D texture: rg16f / rg32f for the
 one- and two-channel kinds, rgba16f / rgba32f for `all`'s three channels; KTX2 key/value data
-holds bake.conventions and bake.channels), .exr (half float), .png (16-bit, values in [0, 1]
-only), .json, .h (bake/writers/tables.py). Image files pad a two-channel table with a zero third
+holds bake.conventions and bake.channels), .exr (half float, or float with --format rgba32f),
+.png (16-bit, values in [0, 1] only), .json, .h (bake/writers/tables.py). Every image and texture
+goes through the one range policy (--overrange, bake.writers.packing.fit_range). Image files pad a two-channel table with a zero third
 channel; textures pad a one-channel table (cloth) with a zero second one.
 """
 
@@ -12,6 +13,8 @@ from pathlib import Path
 import click
 import numpy as np
 
+from bake.commands._common import OutputPath
+from bake.commands._output import OVERRANGE_HELP
 from bake.errors import ConfigError, FormatError
 from bake.writers.packing import OVERRANGE_POLICIES
 from bake.products import dfg
@@ -42,6 +45,15 @@ def texture_texels(table, fmt):
     return table
 
 
+def check_image_options(path, fmt, zstd, dds_header):
+    """Texture options on an image / table OUT: --format rgba16f|rgba32f picks .exr pixels; the rest
+    (--zstd, --dds-header, packed formats) belongs to .ktx2 / .dds."""
+    ext = Path(path).suffix.lower()
+    if zstd or dds_header or (fmt and (ext != ".exr" or fmt not in FOUR_CHANNEL)):
+        raise ConfigError(path, f"--zstd, --dds-header and --format {'/'.join(TWO_CHANNEL)} apply to .ktx2 / .dds output, "
+                                f"--format {'/'.join(FOUR_CHANNEL)} to .exr too, not to {ext}")
+
+
 def write_table(path, table, meta, name, fmt=None, overrange="error", zstd=False, dds_header=None):
     """Write a BRDF table (H, W, C) float array with its metadata by `path`'s extension.
     Returns the paths written."""
@@ -60,17 +72,14 @@ def write_table(path, table, meta, name, fmt=None, overrange="error", zstd=False
         opts = {"dds_header": dds_header or "dx10"} if ext == ".dds" else {}
         return [str(p) for p in write_texture(path, [texture_texels(table, fmt)], kind="2d", fmt=fmt, metadata=md,
                                               supercompress="zstd" if zstd else None, overrange=overrange, **opts)]
-    if fmt or zstd or dds_header:
-        raise ConfigError(path, f"--format, --zstd and --dds-header apply to .ktx2 / .dds output, not {ext}")
+    check_image_options(path, fmt, zstd, dds_header)
     if ext in (".exr", ".png"):
         pixels = table if table.shape[2] != 2 else np.concatenate([table, np.zeros_like(table[..., :1])], axis=2)
         if ext == ".png":
-            lo, hi = float(table.min()), float(table.max())
-            if lo < 0.0 or hi > 1.0:
-                raise FormatError(path, f"values span [{lo:.4g}, {hi:.4g}]; a PNG holds [0, 1] (use .exr, .json or .h)")
-            write_image(path, pixels, bits=16, srgb=False)
+            write_image(path, pixels, bits=16, srgb=False, overrange=overrange)
         else:
-            write_image(path, pixels, dtype="half", attrs={"bake:conventions": conventions})
+            write_image(path, pixels, dtype="float" if fmt == "rgba32f" else "half", overrange=overrange,
+                        attrs={"bake:conventions": conventions})
     elif ext == ".json":
         tables.write_json(path, {**meta, "table": table})
     elif ext == ".h":
@@ -81,17 +90,20 @@ def write_table(path, table, meta, name, fmt=None, overrange="error", zstd=False
 
 
 @click.command()
-@click.argument("out", type=click.Path(dir_okay=False))
+@click.argument("out", type=OutputPath())
 @click.option("--size", default=dfg.DEFAULT_SIZE, show_default=True, help="Table width = height (texels).")
-@click.option("--samples", default=dfg.DEFAULT_SAMPLES, show_default=True, help="Hammersley points per texel.")
+@click.option("--samples", default=dfg.DEFAULT_SAMPLES, show_default=True,
+              help="Integrand evaluations per texel: a product Gauss-Legendre rule of round(sqrt(samples / 3)) "
+                   "nodes per axis (bake.products.dfg), not random or Hammersley points.")
 @click.option("--kind", type=click.Choice(dfg.KINDS), default="all", show_default=True)
 @click.option("--format", "fmt", type=click.Choice(TEXTURE_FORMATS), default=None,
-              help=".ktx2 / .dds texel format [default: rg16f for 1-2 channels, rgba16f for kind all].")
+              help=".ktx2 / .dds texel format [default: rg16f for 1-2 channels, rgba16f for kind all]; "
+                   ".exr: rgba16f (half, default) or rgba32f (float).")
 @click.option("--zstd", is_flag=True, help="KTX2 only: zstd supercompression.")
 @click.option("--dds-header", type=click.Choice(["dx10", "legacy"]), default=None,
               help="DDS only: legacy D3DFMT header (rgba16f/rgba32f) [default: dx10].")
 @click.option("--overrange", type=click.Choice(OVERRANGE_POLICIES), default="error", show_default=True,
-              help="Values above the format's maximum: fail naming the count, or clamp (logged).")
+              help=OVERRANGE_HELP)
 def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
     """Bake the split-sum DFG table: single (A, B), multiscatter (B, A+B), cloth (C) or all."""
     from bake.writers.texture import check_output_folder
@@ -99,8 +111,8 @@ def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
     ext = Path(out).suffix.lower()
     if ext not in EXTS:
         raise ConfigError(out, f"unknown extension {ext or '(none)'!r} (expected one of {' '.join(EXTS)})")
-    if (fmt or zstd or dds_header) and ext not in TEXTURE_EXTS:
-        raise ConfigError(out, f"--format, --zstd and --dds-header apply to .ktx2 / .dds output, not {ext}")
+    if ext not in TEXTURE_EXTS:
+        check_image_options(out, fmt, zstd, dds_header)
     if zstd and ext != ".ktx2":
         raise ConfigError("--zstd", f"zstd supercompression is a KTX2 feature (expected OUT .ktx2, got {ext})")
     if dds_header and ext != ".dds":

@@ -6,7 +6,8 @@ same numbers), both through bake/writers/tables.py; or, when the only basis is `
 `octahedral`, the map itself: .ktx2 / .dds (a cube, or a 2D octahedral texture, via
 bake.writers.texture.write_texture with --format / --zstd / --dds-header / --overrange), .exr
 (cube: OpenEXR envmap=cube via write_texture; octahedral: a plain image), or .hdr .pfm .tif.
-With .json / .h, a requested map is written beside OUT as <stem>.<basis>.exr.
+With .json / .h, a requested map is written beside OUT as <stem>.<basis>.exr. Every map goes
+through the one range policy (--overrange; --format rgba32f for float EXR pixels).
 """
 
 import json
@@ -17,7 +18,8 @@ from pathlib import Path
 import click
 import numpy as np
 
-from bake.commands._common import input_options, load_input
+from bake.commands._common import InputSpec, OutputPath, input_options, load_input
+from bake.commands._output import IMAGE_PIXEL_FORMATS, OVERRANGE_HELP
 from bake.errors import ConfigError
 from bake.writers.packing import OVERRANGE_POLICIES
 
@@ -85,14 +87,14 @@ def _check_map_output(out, ext, name):
     return "envmap"  # .hdr .pfm .tif, and an octahedral .exr (OpenEXR has no octahedral envmap)
 
 
-def write_map(out, ext, fitted, fmt, overrange, zstd, dds_header):
+def write_map(out, ext, fitted, fmt, overrange, zstd=False, dds_header=None):
     """Write one irradiance map (a single mip) by OUT's extension. Returns the paths."""
     from bake.writers.envmap import write_envmap
     from bake.writers.texture import write_texture
 
     env = fitted.envmap
     if _check_map_output(out, ext, fitted.name) == "envmap":
-        return [str(p) for p in write_envmap(out, env)]
+        return [str(p) for p in write_envmap(out, env, fmt=fmt, overrange=overrange)]
     kind = "cube" if env.layout == "cube" else "2d"
     level = env.data if kind == "cube" else env.data[0]
     opts = {}
@@ -104,8 +106,8 @@ def write_map(out, ext, fitted, fmt, overrange, zstd, dds_header):
 
 
 @click.command(name="irradiance")
-@click.argument("src", metavar="IN")
-@click.argument("out", metavar="OUT")
+@click.argument("src", metavar="IN", type=InputSpec())
+@click.argument("out", metavar="OUT", type=OutputPath())
 @click.option("--basis", "basis", default="sh2", show_default=True, metavar="LIST",
               help="Comma list of: sh1 sh2 sh3 sh4 ambient_cube hl2 hemisphere ahd sgK (e.g. sg12) hbasis4 hbasis6 "
                    "cube octahedral, or 'all'.")
@@ -120,12 +122,13 @@ def write_map(out, ext, fitted, fmt, overrange, zstd, dds_header):
 @click.option("--sg-sharpness", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Sharpness lambda of the fixed SG lobes (default K / pi).")
 @click.option("--format", "fmt", type=click.Choice(MAP_FORMATS), default=None,
-              help="Texel format of a .ktx2 / .dds map (.exr: rgba16f or rgba32f) [default: rgba16f].")
+              help="Texel format of a .ktx2 / .dds map (.exr, .tif and the .exr maps beside a .json / .h: "
+                   "rgba16f or rgba32f) [default: rgba16f; .tif: rgba32f].")
 @click.option("--zstd", is_flag=True, help="KTX2 only: zstd supercompression.")
 @click.option("--dds-header", type=click.Choice(["dx10", "legacy"]), default=None,
               help="DDS only: legacy writes D3DFMT 113/116 without a DX10 header (rgba16f/rgba32f) [default: dx10].")
 @click.option("--overrange", type=click.Choice(OVERRANGE_POLICIES), default="error", show_default=True,
-              help="Map values above the format's maximum: fail naming the count, or clamp (logged).")
+              help=OVERRANGE_HELP)
 @click.option("--report", is_flag=True, help="Print relative RMSE, max error and time of every basis vs the exact convolution.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @input_options
@@ -152,8 +155,17 @@ def command(src, out, basis, window, frame, normal, size, sg_sharpness, fmt, zst
         as_texture = False
     else:
         raise ConfigError(out, f"unknown output extension {ext!r} (expected .json, .h, or .ktx2/.dds/.exr/.hdr for a map)")
-    if (fmt or zstd or dds_header) and not as_texture:
-        raise ConfigError(out, "--format, --zstd and --dds-header apply to a .ktx2 / .dds map (or --format to a cube .exr)")
+    if (zstd or dds_header) and not as_texture:
+        raise ConfigError(out, "--zstd and --dds-header apply to a .ktx2 / .dds map")
+    if fmt and not as_texture:
+        from bake.writers.image import pixel_type
+
+        if not maps:
+            raise ConfigError("--format", "applies to an irradiance map (expected --basis cube or octahedral with it)")
+        if fmt not in IMAGE_PIXEL_FORMATS:
+            raise ConfigError("--format", f"an image map holds {' or '.join(IMAGE_PIXEL_FORMATS)}, not {fmt} "
+                                          f"(write .ktx2 or .dds for it)")
+        pixel_type(out if ext in IMAGE_EXTS else "map.exr", fmt)
     if zstd and ext != ".ktx2":
         raise ConfigError("--zstd", f"zstd supercompression is a KTX2 feature (expected OUT .ktx2, got {ext})")
     if dds_header and ext != ".dds":

@@ -8,6 +8,8 @@ validators in ../shared/validators check exactly this with --expect-pattern.
 import click
 import numpy as np
 
+from bake.commands._common import OutputPath
+from bake.commands._output import overrange_option
 from bake.errors import ConfigError
 from bake.writers.packing import FORMATS
 
@@ -30,7 +32,7 @@ def pattern_levels(size, channels=4):
 
 
 @click.command("pattern")
-@click.argument("out", type=click.Path(dir_okay=False))
+@click.argument("out", type=OutputPath())
 @click.option("--size", default=64, show_default=True, help="Face size of mip 0 (a power of two).")
 @click.option("--format", "fmt", type=click.Choice(list(FORMATS)), default="rgba16f", show_default=True)
 @click.option("--dds-header", type=click.Choice(["dx10", "legacy"]), default="dx10", show_default=True,
@@ -38,7 +40,8 @@ def pattern_levels(size, channels=4):
 @click.option("--zstd", is_flag=True, help="KTX2 only: zstd supercompression.")
 @click.option("--exr-mips", type=click.Choice(["tiled", "files"]), default="tiled", show_default=True,
               help="EXR only: one multi-resolution tiled file or one file per mip.")
-def command(out, size, fmt, dds_header, zstd, exr_mips):
+@overrange_option
+def command(out, size, fmt, dds_header, zstd, exr_mips, overrange):
     """Write the face/mip-order test cube to OUT (.ktx2, .dds, .exr, .gltf or .glb)."""
     from pathlib import Path
 
@@ -47,7 +50,7 @@ def command(out, size, fmt, dds_header, zstd, exr_mips):
         from bake.writers.gltf import write_gltf_ibl
 
         levels = [lv[..., :3] for lv in pattern_levels(size, 4)]
-        paths = write_gltf_ibl(out, levels, np.zeros((9, 3)), name="bake pattern")
+        paths = write_gltf_ibl(out, levels, np.zeros((9, 3)), name="bake pattern", overrange=overrange)
     else:
         from bake.writers.texture import write_texture
 
@@ -55,6 +58,6 @@ def command(out, size, fmt, dds_header, zstd, exr_mips):
         opts = {".dds": {"dds_header": dds_header}, ".exr": {"exr_mips": exr_mips}}.get(ext, {})
         paths = write_texture(out, pattern_levels(size, channels), kind="cube", fmt=fmt,
                               metadata={"bake.pattern": "R = face + 1, G = mip + 0.5"},
-                              supercompress="zstd" if zstd else None, **opts)
+                              supercompress="zstd" if zstd else None, overrange=overrange, **opts)
     for p in paths:
         click.echo(str(p))

@@ -2,8 +2,10 @@
 products through the split sum, beside a brute-force rendering of the same spheres (bake/preview.py).
 
 OUT: .png (labelled: split sum | brute force | relative difference, tone mapped x 2^EV, clamp,
-sRGB) or .exr (linear radiance, split sum | brute force side by side, no labels). `--json` prints
-the per-sphere errors and settings on stdout (or writes them to a file with `--json FILE`).
+sRGB) or .exr (linear radiance in float pixels, split sum | brute force side by side, no labels).
+`--json` prints the per-sphere errors and settings on stdout (or writes them to a file with
+`--json FILE`). Both renderings pass the one range policy of the writers first (--overrange):
+NaN is refused in either format, and +-inf in the EXR unless clamped.
 """
 
 import json
@@ -12,15 +14,16 @@ from pathlib import Path
 import click
 
 from bake import preview
-from bake.commands._common import input_options, load_input
+from bake.commands._common import InputSpec, OutputPath, input_options, load_input
+from bake.commands._output import overrange_option
 from bake.errors import ConfigError
 
 EXTS = (".png", ".exr")
 
 
 @click.command()
-@click.argument("src", metavar="IN")
-@click.argument("out", metavar="[OUT]", required=False, default="preview.png", type=click.Path(dir_okay=False))
+@click.argument("src", metavar="IN", type=InputSpec())
+@click.argument("out", metavar="[OUT]", required=False, default="preview.png", type=OutputPath())
 @click.option("--size", default=preview.DEFAULT_SIZE, show_default=True, help="Pixels per sphere cell (side).")
 @click.option("--columns", default=preview.DEFAULT_COLUMNS, show_default=True, help="Roughness steps, 0 to 1.")
 @click.option("--exposure", type=float, default=None,
@@ -35,8 +38,9 @@ EXTS = (".png", ".exr")
               help="Diffuse term: SH3 with the automatic window, or the exact irradiance.")
 @click.option("--json", "json_out", is_flag=False, flag_value="-", default=None, metavar="[FILE]",
               help="Per-sphere errors and settings as JSON: on stdout, or into FILE.")
+@overrange_option
 @input_options
-def command(src, out, size, columns, exposure, samples, spec_size, quality, mapping, irradiance, json_out,
+def command(src, out, size, columns, exposure, samples, spec_size, quality, mapping, irradiance, json_out, overrange,
             from_layout, nonfinite, colorspace, working_space):
     """Preview spheres (roughness 0..1; metal, dielectric): split sum beside brute force."""
     from bake.fileio import check_writable, write_text
@@ -51,6 +55,11 @@ def command(src, out, size, columns, exposure, samples, spec_size, quality, mapp
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     result = preview.render(env, size=size, columns=columns, samples=samples, spec_size=spec_size,
                             spec_quality=quality, mapping=mapping, irradiance=irradiance)
+    from bake.writers.image import fit_pixels
+
+    # .png: a tone-mapped preview (only NaN is refused); .exr: float pixels (preview.write)
+    for key in ("split", "brute"):
+        result[key] = fit_pixels(out, result[key], dtype="float" if ext == ".exr" else None, overrange=overrange)
     preview.write(result, out, exposure)
     doc = preview.summary(result)
     doc["exposure"] = preview.auto_exposure(result) if exposure is None else float(exposure)

@@ -24,13 +24,14 @@ import json
 import os
 import re
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import click
 
 from bake import runtime
-from bake.commands._common import input_options, load_input
+from bake.commands._common import InputSpec, OutputPath, input_options, load_input
+from bake.commands._output import OVERRANGE_HELP
 from bake.errors import BakeError, ConfigError
 from bake.products import specular as spec
 from bake.writers.packing import OVERRANGE_POLICIES
@@ -90,8 +91,13 @@ def plan_output(out, *, size, layout, lobe, mapping, min_size, target, fmt, zstd
         refuse({**gltf_only, **tex_only}, "only apply to .ktx2 / .dds / .gltf / .glb output")
         if "{level}" in out:
             if fmt:
-                raise ConfigError("--format", "one file per level is written in the image format of OUT's extension (no --format)")
-            return Plan("levels", mapping or "linear", min_size or 1)
+                from bake.writers.image import pixel_type
+
+                if fmt not in EXR_FORMATS:
+                    raise ConfigError("--format", f"one file per level holds {' or '.join(EXR_FORMATS)} pixels, not {fmt} "
+                                                  f"(write .ktx2 or .dds for it)")
+                pixel_type(out, fmt)
+            return Plan("levels", mapping or "linear", min_size or 1, fmt=fmt)
         if fmt and fmt not in EXR_FORMATS:
             raise ConfigError("--format", f"the multi-part EXR holds {' or '.join(EXR_FORMATS)}, not {fmt} (write .ktx2 or .dds for it)")
         if "{face}" in out or packing == "faces":
@@ -158,22 +164,28 @@ def chain_metadata(chain, radiance_sh):
 
 
 def write_chain(out, chain, packing=None, exposure=0.0, *, plan=None, env=None, overrange="error", intensity=None,
-                rotation=None):
+                rotation=None, fmt=None):
     """Write a SpecularChain to `out` (see the module docstring). `env` (the input) gives the SH
-    of .ktx2 / .dds / glTF output. Returns the files written."""
+    of .ktx2 / .dds / glTF output; `fmt` is the texel format when no `plan` is given. Returns the
+    files written."""
     from bake.writers.texture import write_texture
     from bake.writers.targets import write_for_target
 
     if plan is None:
         plan = plan_output(out, size=chain.levels[0].width, layout=chain.layout, lobe=chain.lobe, mapping=None,
-                           min_size=None, target=None, fmt=None, zstd=False, dds_header=None, packing=packing,
+                           min_size=None, target=None, fmt=fmt, zstd=False, dds_header=None, packing=packing,
                            intensity=intensity, rotation=rotation)
     if plan.kind == "levels":
         from bake.writers.envmap import write_envmap
+        from bake.writers.image import fit_pixels, pixel_type
 
+        # Every level is checked before the first file is written: the set never stops half done.
+        dtype = pixel_type(out, plan.fmt)
+        levels = [replace(lv, data=fit_pixels(out, lv.data, dtype=dtype, overrange=overrange)) for lv in chain.levels]
         files = []
-        for lev, level_env in enumerate(chain.levels):
-            files += write_envmap(out.replace("{level}", str(lev)), level_env, packing=packing, exposure=exposure)
+        for lev, level_env in enumerate(levels):
+            files += write_envmap(out.replace("{level}", str(lev)), level_env, packing=packing, exposure=exposure,
+                                  fmt=plan.fmt, overrange=overrange)
         return files
     if plan.kind == "exr":
         _write_multipart(out, chain, packing or "hcross", plan.fmt, overrange)
@@ -266,8 +278,8 @@ def _write_multipart(path, chain, packing, fmt="rgba16f", overrange="error"):
 
 
 @click.command(name="specular")
-@click.argument("src", metavar="IN")
-@click.argument("out", metavar="OUT")
+@click.argument("src", metavar="IN", type=InputSpec())
+@click.argument("out", metavar="OUT", type=OutputPath())
 @click.option("--size", type=click.IntRange(min=1), required=True, help="Face width of mip 0.")
 @click.option("--layout", type=click.Choice(spec.LAYOUTS), default="cube", show_default=True)
 @click.option("--lobe", type=click.Choice(spec.LOBES), default="ggx", show_default=True,
@@ -283,12 +295,12 @@ def _write_multipart(path, chain, packing, fmt="rgba16f", overrange="error"):
 @click.option("--target", type=click.Choice(tuple(TARGETS)), default=None,
               help="Engine profile: container, format, mapping, chain length, SH convention (docs/writers.md).")
 @click.option("--format", "fmt", type=click.Choice(SPEC_FORMATS), default=None,
-              help="Texel format of .ktx2 / .dds (.exr: rgba16f or rgba32f) [default: rgba16f].")
+              help="Texel format of .ktx2 / .dds (.exr and {level} images: rgba16f or rgba32f) [default: rgba16f].")
 @click.option("--zstd", is_flag=True, help="KTX2 only: zstd supercompression.")
 @click.option("--dds-header", type=click.Choice(["dx10", "legacy"]), default=None,
               help="DDS only: legacy writes D3DFMT 113/116 without a DX10 header (rgba16f/rgba32f) [default: dx10].")
 @click.option("--overrange", type=click.Choice(OVERRANGE_POLICIES), default="error", show_default=True,
-              help="Values above the format's maximum (65504 for half): fail naming the count, or clamp (logged).")
+              help=OVERRANGE_HELP)
 @click.option("--intensity", type=click.FloatRange(min=0.0), default=None, help="glTF only: the light's intensity [default: 1].")
 @click.option("--rotation", default=None, metavar="X,Y,Z,W", help="glTF only: the light's rotation, a unit quaternion [default: 0,0,0,1].")
 @click.option("--packing", type=click.Choice(CUBE_PACKINGS), default=None,

@@ -5,7 +5,9 @@
   paraboloid -> front and back side by side (2:1), or `{face}` (front, back) for two files
   others     -> one image
 
-Unused cells of a cross are black. Every file is written atomically.
+Unused cells of a cross are black. Every file is written atomically. `fmt` (rgba16f | rgba32f)
+picks half or float pixels where the container has both (EXR, TIFF); `overrange` is the range
+policy of bake.writers.image, applied to the whole map before any file of it is written.
 """
 
 from pathlib import Path
@@ -15,40 +17,44 @@ import numpy as np
 from bake.envmap import EnvMap
 from bake.errors import BakeError
 from bake.layouts import cube
-from bake.writers.image import write_image
+from bake.writers.image import fit_pixels, pixel_type, write_image
 
 TARGETS = ("latlong", "cube", "hcross", "vcross", "hstrip", "vstrip", "faces", "sphere", "angular", "paraboloid", "octahedral")
 
 
-def write_envmap(path, env: EnvMap, packing=None, exposure=0.0):
+def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, overrange="error"):
     """Write `env`; `packing` picks a cube packing (default hcross, or faces with `{face}`).
     Returns the list of files written."""
     path = str(path)
+    dtype = pixel_type(path, fmt)
+    # One check of every texel, before any file: a set ({face}) never stops half written.
+    data = fit_pixels(path, env.data, dtype=dtype, overrange=overrange)
+    opts = {"dtype": dtype, "exposure": exposure}
     attrs = {"bake:layout": env.layout}
     if env.layout == "cube":
         packing = packing or ("faces" if "{face}" in path else "hcross")
         if packing == "faces":
-            return _per_face(path, cube.view_to_storage(env.data), cube.FACE_NAMES, attrs, exposure)
+            return _per_face(path, cube.view_to_storage(data), cube.FACE_NAMES, attrs, opts)
         if packing not in cube.PACKINGS:
             raise BakeError("--to", f"unknown cube packing {packing!r} (expected one of {', '.join(cube.PACKINGS)}, faces)")
         attrs["bake:packing"] = packing
-        write_image(path, cube.pack(env.data, packing), attrs=attrs, exposure=exposure)
+        write_image(path, cube.pack(data, packing), attrs=attrs, **opts)
         return [path]
     if env.layout == "paraboloid":
         if "{face}" in path:
-            return _per_face(path, env.data, ("front", "back"), attrs, exposure)
-        write_image(path, np.concatenate([env.data[0], env.data[1]], axis=1), attrs=attrs, exposure=exposure)
+            return _per_face(path, data, ("front", "back"), attrs, opts)
+        write_image(path, np.concatenate([data[0], data[1]], axis=1), attrs=attrs, **opts)
         return [path]
     if "{face}" in path:
         raise BakeError(path, f"{{face}} in the output path needs a cube or paraboloid, not {env.layout}")
-    write_image(path, env.data[0], attrs=attrs, exposure=exposure)
+    write_image(path, data[0], attrs=attrs, **opts)
     return [path]
 
 
-def _per_face(pattern, faces, names, attrs, exposure):
+def _per_face(pattern, faces, names, attrs, opts):
     if "{face}" not in pattern:
         raise BakeError(pattern, "one file per face needs {face} in the output path (e.g. sky_{face}.exr)")
     paths = [pattern.replace("{face}", n) for n in names]
     for p, face in zip(paths, faces):
-        write_image(p, face, attrs=dict(attrs, **{"bake:face": Path(p).stem}), exposure=exposure)
+        write_image(p, face, attrs=dict(attrs, **{"bake:face": Path(p).stem}), **opts)
     return paths

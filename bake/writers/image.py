@@ -1,15 +1,21 @@
 """Plain images through OpenImageIO (EXR, HDR, PFM, TIFF; PNG/JPEG as tone-mapped previews).
 
-Float containers receive linear values as they are. 8/16-bit containers receive a preview:
-exposure-scaled, clamped to [0, 1] and sRGB-encoded, since they cannot hold HDR radiance.
+Float containers receive linear values as they are, through the one over-range policy
+(bake.writers.packing.fit_range with the container's IMAGE_FORMATS entry): NaN is an error,
+values the container cannot hold (above 65504 in a half-float EXR, above 1.69e38 or below 0 in
+Radiance RGBE, +-inf anywhere) are an error unless `overrange="clamp"` (--overrange clamp), which
+clamps them and logs the count; `--format rgba32f` (pixel type "float") keeps what half cannot.
+8/16-bit containers receive a preview: exposure-scaled, clamped to [0, 1] and sRGB-encoded, since
+they cannot hold HDR radiance; NaN is refused there too.
 """
 
 from pathlib import Path
 
 import numpy as np
 
-from bake.errors import FormatError
+from bake.errors import ConfigError, FormatError
 from bake.fileio import atomic_path
+from bake.writers.packing import IMAGE_FORMATS, PIXEL_TYPES, fit_range
 
 FLOAT_EXTS = {".exr": "half", ".hdr": "float", ".pfm": "float", ".tif": "float", ".tiff": "float"}
 PREVIEW_EXTS = {".png": "uint8", ".jpg": "uint8", ".jpeg": "uint8"}
@@ -29,11 +35,54 @@ def tonemap_preview(rgb, exposure=0.0):
     return srgb_encode(np.asarray(rgb, dtype=np.float64) * (2.0**exposure))
 
 
-def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None, srgb=True):
+def pixel_type(path, fmt=None, option="--format"):
+    """The pixel type of image file `path` for a texel format name (rgba16f -> "half", rgba32f ->
+    "float"; None -> the extension's default), refused where the container has no such type."""
+    ext = Path(path).suffix.lower()
+    if fmt is None:
+        return None
+    if fmt not in PIXEL_TYPES:
+        raise ConfigError(option, f"{fmt!r} is not an image pixel type (expected one of {', '.join(PIXEL_TYPES)})")
+    if ext == ".hdr":
+        raise ConfigError(option, "Radiance RGBE (.hdr) has one pixel type (expected no --format for .hdr; "
+                                  "an .exr OUT with --format rgba32f stores float pixels)")
+    if (ext, PIXEL_TYPES[fmt]) not in IMAGE_FORMATS:
+        have = [f for f, t in PIXEL_TYPES.items() if (ext, t) in IMAGE_FORMATS and f.startswith("rgba")]
+        raise ConfigError(option, f"{ext or 'an image without extension'} has no {PIXEL_TYPES[fmt]} pixels "
+                                  f"(expected {' or '.join(have) if have else 'no ' + option} for {ext})")
+    return PIXEL_TYPES[fmt]
+
+
+def image_format(path, dtype=None, srgb=True, bits=None):
+    """(TexelFormat of the container, pixel type) for `write_image(path, ..., dtype=, srgb=, bits=)`."""
+    ext = Path(path).suffix.lower()
+    if ext in FLOAT_EXTS:
+        dtype = dtype or FLOAT_EXTS[ext]
+        key = (ext, dtype)
+    elif ext in PREVIEW_EXTS or ext in (".tga", ".bmp"):
+        dtype = dtype or ("uint16" if bits == 16 and ext == ".png" else "uint8")
+        key = (ext, dtype, "preview") if srgb else (ext, dtype)
+    else:
+        raise FormatError(path, f"unknown image extension {ext!r} (expected one of .exr .hdr .pfm .tif .png .jpg)")
+    if key not in IMAGE_FORMATS:
+        raise FormatError(path, f"{ext} cannot hold {dtype} pixels (expected one of "
+                                f"{', '.join(sorted({k[1] for k in IMAGE_FORMATS if k[0] == ext}))})")
+    return IMAGE_FORMATS[key], dtype
+
+
+def fit_pixels(path, pixels, *, dtype=None, srgb=True, bits=None, overrange="error"):
+    """`pixels` as `write_image` will store them: checked (and under "clamp" clamped) against
+    the container's range. A writer of a set of files calls this on every member first, so a
+    value out of range fails before any file of the set exists."""
+    fmt, _ = image_format(path, dtype, srgb, bits)
+    return fit_range(pixels, fmt, overrange=overrange, where=path)
+
+
+def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None, srgb=True, overrange="error"):
     """Write an (H, W, C) image atomically. `dtype` overrides the format's default pixel type
     ('half', 'float', 'uint8', 'uint16'); `attrs` are extra header attributes. Integer containers
     get a tone-mapped sRGB preview unless `srgb=False`, which stores values in [0, 1] linearly
-    (lookup tables)."""
+    (lookup tables). `overrange` is the range policy (module docstring)."""
     import OpenImageIO as oiio
 
     path = Path(path)
@@ -41,16 +90,14 @@ def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None
     pixels = np.asarray(pixels)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
+    _, dtype = image_format(path, dtype, srgb, bits)
+    pixels = fit_pixels(path, pixels, dtype=dtype, srgb=srgb, bits=bits, overrange=overrange)
     if ext in FLOAT_EXTS:
-        dtype = dtype or FLOAT_EXTS[ext]
         data = pixels.astype(np.float32)
-    elif ext in PREVIEW_EXTS or ext in (".tga", ".bmp"):
-        dtype = dtype or ("uint16" if bits == 16 and ext == ".png" else "uint8")
+    else:
         data = pixels.astype(np.float64)
         data = tonemap_preview(data, exposure) if srgb else np.clip(data, 0.0, 1.0)
         data = data.astype(np.float32)
-    else:
-        raise FormatError(path, f"unknown image extension {ext!r} (expected one of .exr .hdr .pfm .tif .png .jpg)")
     if ext == ".hdr" and data.shape[2] != 3:
         raise FormatError(path, f"Radiance HDR holds 3 channels, got {data.shape[2]}")
     h, w, c = data.shape

@@ -1,7 +1,9 @@
 """Float texels -> the bytes of a GPU texel format, with an explicit range policy.
 
-Every container writer (KTX2, DDS) calls `pack_levels`, so the rounding and range rules live here
-once:
+Every container writer (KTX2, DDS) calls `pack_levels`, and every other writer (EXR, HDR, PFM,
+TIFF, PNG through bake.writers.image, glTF's RGBD PNGs, the BRDF and SH tables) calls `fit_range`
+with the TexelFormat of its container (FORMATS, IMAGE_FORMATS), so the rounding and range rules
+live here once:
 
 * NaN can never be stored: always an error (the ingest stage owns the non-finite policy).
 * Values outside the format's range (above its largest finite value, below its smallest, i.e.
@@ -54,24 +56,28 @@ _RGB9E5_N = 9
 
 @dataclass(frozen=True)
 class TexelFormat:
-    """What a texel format holds. `lo`/`hi` are the representable range per channel (R, G, B, A)."""
+    """What a texel format or an image container holds. `lo`/`hi` are the representable range
+    per channel (R, G, B, A); `wider` names the --format that keeps what this one cannot (the
+    hint of an over-range error), `keep` is that hint when it is not a --format of the same file."""
 
     name: str
-    channels: int  # channels stored
+    channels: int  # channels stored (image containers: up to 4, as the data has)
     texel_bytes: int
     lo: tuple
     hi: tuple
     description: str
+    wider: str = None
+    keep: str = None
 
 
 FORMATS = {
-    "rgba16f": TexelFormat("rgba16f", 4, 8, (-HALF_MAX,) * 4, (HALF_MAX,) * 4, "RGBA binary16"),
+    "rgba16f": TexelFormat("rgba16f", 4, 8, (-HALF_MAX,) * 4, (HALF_MAX,) * 4, "RGBA binary16", wider="rgba32f"),
     "rgba32f": TexelFormat("rgba32f", 4, 16, (-FLOAT_MAX,) * 4, (FLOAT_MAX,) * 4, "RGBA binary32"),
     "b10g11r11": TexelFormat("b10g11r11", 3, 4, (0.0,) * 3, (UF11_MAX, UF11_MAX, UF10_MAX),
-                             "packed unsigned 11/11/10-bit floats"),
+                             "packed unsigned 11/11/10-bit floats", wider="rgba32f"),
     "e5b9g9r9": TexelFormat("e5b9g9r9", 3, 4, (0.0,) * 3, (RGB9E5_MAX,) * 3,
-                            "packed 9-bit mantissas with a shared 5-bit exponent"),
-    "rg16f": TexelFormat("rg16f", 2, 4, (-HALF_MAX,) * 2, (HALF_MAX,) * 2, "RG binary16"),
+                            "packed 9-bit mantissas with a shared 5-bit exponent", wider="rgba32f"),
+    "rg16f": TexelFormat("rg16f", 2, 4, (-HALF_MAX,) * 2, (HALF_MAX,) * 2, "RG binary16", wider="rg32f"),
     "rg32f": TexelFormat("rg32f", 2, 8, (-FLOAT_MAX,) * 2, (FLOAT_MAX,) * 2, "RG binary32"),
 }
 
@@ -82,40 +88,115 @@ def get_format(name, where="format"):
     return FORMATS[name]
 
 
+# ------------------------------------------------------------------------------ image containers
+# What each image file bake.writers.image writes can hold, by (extension, pixel type). The pixel
+# type is what `--format` picks: rgba16f -> "half", rgba32f -> "float" (PIXEL_TYPES).
+#
+# Radiance RGBE (.hdr; Ward, "Real Pixels", Graphics Gems II, 1991): value = m * 2^(e - 136),
+# m and e bytes. The largest value is m = 255, e = 255: 255/256 * 2^127 = 1.6948e38 (measured
+# through OpenImageIO: 1.6947e38 reads back unchanged, 2^127 and 3e38 read back as 0, because
+# the exponent byte overflows). There is no sign: a negative value reads back as 0.
+RGBE_MAX = 255.0 / 256.0 * 2.0**127
+_INF = float("inf")
+PIXEL_TYPES = {"rgba16f": "half", "rgba32f": "float", "rg16f": "half", "rg32f": "float"}
+_NAMES = {".exr": "EXR", ".tif": "TIFF", ".tiff": "TIFF", ".pfm": "PFM", ".png": "PNG", ".jpg": "JPEG",
+          ".jpeg": "JPEG", ".tga": "TGA", ".bmp": "BMP"}
+
+
+def _image_formats():
+    out = {}
+    for ext in (".exr", ".tif", ".tiff"):
+        out[ext, "half"] = TexelFormat(f"half-float {_NAMES[ext]}", 4, 8, (-HALF_MAX,) * 4, (HALF_MAX,) * 4,
+                                       f"{_NAMES[ext]} with binary16 channels", wider="rgba32f")
+    for ext in (".exr", ".tif", ".tiff", ".pfm"):
+        out[ext, "float"] = TexelFormat(f"float {_NAMES[ext]}", 4, 16, (-FLOAT_MAX,) * 4, (FLOAT_MAX,) * 4,
+                                        f"{_NAMES[ext]} with binary32 channels")
+    out[".hdr", "float"] = TexelFormat("Radiance RGBE (.hdr)", 3, 4, (0.0,) * 3, (RGBE_MAX,) * 3,
+                                       "8-bit mantissas with a shared 8-bit exponent, no sign",
+                                       keep="an .exr OUT with --format rgba32f")
+    for ext in (".png", ".jpg", ".jpeg", ".tga", ".bmp"):
+        for dtype in ("uint8", "uint16"):
+            bits = dtype[4:]
+            # A preview is tone mapped and clamped to [0, 1] by design: only NaN is refused.
+            out[ext, dtype, "preview"] = TexelFormat(f"{bits}-bit {_NAMES[ext]} preview", 4, 4, (-_INF,) * 4, (_INF,) * 4,
+                                                     "tone-mapped sRGB preview (values clamped by design)")
+            # A linear table (srgb=False) stores [0, 1] as it is.
+            out[ext, dtype] = TexelFormat(f"{bits}-bit {_NAMES[ext]}", 4, 4, (0.0,) * 4, (1.0,) * 4,
+                                          "linear values in [0, 1]", keep="an .exr OUT")
+    return out
+
+
+IMAGE_FORMATS = _image_formats()
+
+
 # ------------------------------------------------------------------------------ range policy
 
-def apply_range_policy(x, fmt, *, overrange="error", where=None):
-    """Return `x` (..., fmt.channels) as float64 inside the format's range, or raise.
+def _bounds(fmt, c):
+    lo = fmt.lo[:c] if c <= len(fmt.lo) else (fmt.lo[0],) * c
+    hi = fmt.hi[:c] if c <= len(fmt.hi) else (fmt.hi[0],) * c
+    return np.asarray(lo, np.float64), np.asarray(hi, np.float64)
 
-    NaN always raises. Out-of-range values (incl. +-inf, and negatives for unsigned formats)
-    raise under "error" and are clamped, with a logged count, under "clamp".
+
+def _expected(fmt, lo, hi, n_hi, n_lo):
+    """`values <= 65504`, `values in [0, 65024/65024/64512 (R/G/B)]`, ... for the error text."""
+    top = f"{hi[0]:g}" if len(set(hi.tolist())) == 1 else f"{'/'.join(f'{h:g}' for h in hi)} (R/G/B)"
+    if lo[0] == 0.0:
+        return f"values in [0, {top}]"
+    if n_hi and n_lo:
+        return f"values within +-{top}"
+    return f"values <= {top}" if n_hi else f"values >= -{top}"
+
+
+def fit_range(x, fmt, *, overrange="error", where=None):
+    """The one over-range policy of every writer. Returns `x` (..., C), in its own dtype, inside
+    `fmt`'s range, or raises FormatError:
+
+    * NaN: always an error (the ingest stage owns the repair: --nonfinite).
+    * outside the range (above the largest finite value, below the smallest, i.e. below 0 for
+      the unsigned formats, and +-inf): an error under "error" (the default) naming the count,
+      the limit and the options; clamped, with one logged warning giving the count, under "clamp".
+
+    Values already in range come back as the same array (no copy), so in-range outputs are
+    bit-identical with or without the check.
     """
     if overrange not in OVERRANGE_POLICIES:
         raise FormatError(where, f"unknown overrange policy {overrange!r} (expected one of {', '.join(OVERRANGE_POLICIES)})")
-    x = np.asarray(x, dtype=np.float64)
-    nan = np.isnan(x)
+    x = np.asarray(x)
+    if x.dtype.kind != "f" or x.size == 0:
+        return x
+    c = x.shape[-1] if x.ndim else 1
+    lo, hi = _bounds(fmt, c)
+    flat = x.reshape(-1, c)
+    mn, mx = flat.min(axis=0), flat.max(axis=0)  # NaN propagates through min/max
+    if not np.isnan(mn).any() and np.all(mn >= lo) and np.all(mx <= hi):
+        return x
+    nan = np.isnan(flat)
     if nan.any():
         raise FormatError(where, f"{int(nan.sum())} NaN values cannot be stored in {fmt.name} "
-                                 f"(expected finite input; use the ingest non-finite policy to repair them)")
-    lo = np.asarray(fmt.lo[: x.shape[-1]])
-    hi = np.asarray(fmt.hi[: x.shape[-1]])
-    n_hi = int((x > hi).sum())
-    n_lo = int((x < lo).sum())
-    if n_hi == 0 and n_lo == 0:
-        return x
+                                 f"(expected finite values; --nonfinite zero|neighbour repairs an input)")
+    n_hi = int((flat > hi).sum())
+    n_lo = int((flat < lo).sum())
     parts = []
     if n_hi:
-        parts.append(f"{n_hi} values above the maximum {fmt.hi[0]:g}" if len(set(fmt.hi)) == 1 else
-                     f"{n_hi} values above the maximum {'/'.join(f'{h:g}' for h in fmt.hi)} (R/G/B)")
+        parts.append(f"{n_hi} values above the maximum {hi[0]:g}" if len(set(hi.tolist())) == 1 else
+                     f"{n_hi} values above the maximum {'/'.join(f'{h:g}' for h in hi)} (R/G/B)")
     if n_lo:
-        parts.append(f"{n_lo} values below {'0 (unsigned format)' if fmt.lo[0] == 0 else f'the minimum {fmt.lo[0]:g}'}")
+        parts.append(f"{n_lo} values below {'0 (unsigned format)' if lo[0] == 0 else f'the minimum {lo[0]:g}'}")
     what = " and ".join(parts)
     if overrange == "error":
-        wider = ", or choose rgba32f" if fmt.name in FORMATS and fmt.name != "rgba32f" else ""
-        raise FormatError(where, f"{what} in {fmt.name} (expected values in range; pass overrange='clamp' "
-                                 f"(--overrange clamp) to clamp them{wider})")
+        keep = fmt.keep or (f"--format {fmt.wider}" if fmt.wider else None)
+        config = 'overrange = "clamp"' + (f', or format = "{fmt.wider}"' if fmt.wider and not fmt.keep else "")
+        raise FormatError(where, f"{what} in {fmt.name} (expected {_expected(fmt, lo, hi, n_hi, n_lo)}; "
+                                 f"--overrange clamp clamps them{f', {keep} keeps them' if keep else ''}; "
+                                 f"in a config: {config})")
     log.warning("%s: clamped %s to fit %s", where or fmt.name, what, fmt.name)
-    return np.clip(x, lo, hi)
+    return np.clip(x, lo, hi).astype(x.dtype, copy=False)
+
+
+def apply_range_policy(x, fmt, *, overrange="error", where=None):
+    """`fit_range` returning float64 (..., fmt.channels), what the texel packers take."""
+    return np.asarray(fit_range(np.asarray(x, dtype=np.float64), fmt, overrange=overrange, where=where),
+                      dtype=np.float64)
 
 
 # ------------------------------------------------------------------------------ scalar codecs

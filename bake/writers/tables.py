@@ -10,8 +10,11 @@ HL2 basis) all go through these two functions.
                                                     the leading comment, dimensions as #defines
 
 Floats are written with 9 significant digits (round-trips float32 exactly). Both files are written
-atomically (bake.fileio). Non-finite values are refused: JSON has no NaN and a header with `nan`
-does not compile.
+atomically (bake.fileio). Non-finite values are refused wherever they sit (arrays, numpy or
+Python scalars, nested lists): JSON has no NaN or Infinity (RFC 8259, section 6) and a header with
+`nan` does not compile; a header also refuses values beyond the float32 range, which its
+`static const float` arrays would turn into inf. Tables are numbers, not pixels: there is no
+clamping policy here, only the error.
 """
 
 import json
@@ -21,14 +24,21 @@ import numpy as np
 
 from bake.errors import FormatError
 from bake.fileio import write_text
+from bake.writers.packing import FLOAT_MAX
 
 FLOAT_DIGITS = 9  # enough for an exact float32 round trip
 
 
-def _check_finite(path, key, arr):
+def _check_finite(path, key, arr, limit=None):
+    """Refuse NaN and +-inf (and, with `limit`, magnitudes above it), naming the key and count."""
+    arr = np.asarray(arr, dtype=np.float64)
     bad = ~np.isfinite(arr)
     if bad.any():
         raise FormatError(path, f"{key}: {int(bad.sum())} non-finite values (expected finite numbers)")
+    if limit is not None:
+        big = np.abs(arr) > limit
+        if big.any():
+            raise FormatError(path, f"{key}: {int(big.sum())} values beyond the float32 range (expected |x| <= {limit:g})")
 
 
 def _jsonable(path, obj, key="payload"):
@@ -47,7 +57,7 @@ def _jsonable(path, obj, key="payload"):
     if isinstance(obj, (list, tuple)):
         return [_jsonable(path, v, key) for v in obj]
     if isinstance(obj, np.generic):
-        return obj.item()
+        obj = obj.item()
     if isinstance(obj, float) and not np.isfinite(obj):
         raise FormatError(path, f"{key}: non-finite value (expected a finite number)")
     return obj
@@ -55,7 +65,10 @@ def _jsonable(path, obj, key="payload"):
 
 def write_json(path, payload: dict):
     """Write `payload` as JSON. Arrays are flattened row-major with their shape in `<key>_shape`."""
-    text = json.dumps(_jsonable(path, payload), indent=1)
+    try:  # allow_nan=False: a non-finite value that got past _jsonable fails instead of writing NaN
+        text = json.dumps(_jsonable(path, payload), indent=1, allow_nan=False)
+    except ValueError as exc:
+        raise FormatError(path, f"{exc} (expected finite numbers)") from None
     write_text(path, text + "\n")
 
 
@@ -76,9 +89,9 @@ def write_c_header(path, name: str, arrays: dict, conventions: str):
     guard = f"BAKE_{base}_H"
     lines += [f"#ifndef {guard}", f"#define {guard}", ""]
     for key, arr in arrays.items():
+        _check_finite(path, key, arr, limit=FLOAT_MAX)
         arr = np.asarray(arr, dtype=np.float32)
         ident = f"{base}_{_c_identifier(path, key)}"
-        _check_finite(path, key, arr)
         for axis, dim in enumerate(arr.shape):
             lines.append(f"#define {ident}_DIM{axis} {dim}")
         dims = " * ".join(str(d) for d in arr.shape) or "1"

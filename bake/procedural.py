@@ -18,9 +18,21 @@ All are rendered into a lat-long (`size` = width, default 1024) with every texel
 over a 2x2 grid of sub-samples; texels that the sun or the direction disk touches get a 32x32
 grid, so a disk of a fraction of a texel keeps its exact power (its solid angle times its
 radiance) to ~0.1%.
+
+Every parameter is checked by `parse_spec` before anything is rendered, and a bad one is one
+InputError naming it and its range: radiances (value, intensity, sun, sky, ground) finite,
+>= 0 and <= MAX_RADIANCE; radius (the sun's too) in (0, 180) degrees; elevation in [-90, 90];
+azimuth finite; dir three finite numbers, not all zero (and not with elevation/azimuth); size
+an even integer >= 2 (a lat-long is twice as wide as it is high); unknown or repeated keys are
+refused. The rendering then passes the non-finite check files pass (bake.ingest.apply_policy).
 """
 
 import functools
+import hashlib
+import io
+import os
+import re
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -44,37 +56,156 @@ def _latlong_dirs(u, v):
     return np.stack([st * np.sin(phi), np.cos(theta), -st * np.cos(phi)], axis=-1)
 
 
-def _float(params, key, default, where):
+# ------------------------------------------------------------------------------ parameters
+# Every parameter is parsed and range-checked here, before anything is rendered or allocated:
+# `parse_spec` is the whole validation (config checks and the memory budget call it alone).
+MAX_RADIANCE = 1e30  # far above any physical radiance (the sun's disk is ~1.6e9 W/(sr m^2)) and
+#                      far enough below float32's 3.4e38 that no generator's sums overflow it
+SIZE_RULE = "an even integer >= 2, as a lat-long is size x size/2 texels (width = 2 x height)"
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: how it is read ("number", "rgb" = one number or r/g/b, "dir" = x/y/z),
+    its default (None: absent unless given) and its range [lo, hi] (open ends where stated)."""
+
+    kind: str
+    default: object
+    lo: float = -np.inf
+    hi: float = np.inf
+    open_lo: bool = False
+    open_hi: bool = False
+    expected: str = "a finite number"
+
+
+def _radiance(default, rgb=False):
+    what = "one radiance or r/g/b, each" if rgb else "a radiance"
+    return Param("rgb" if rgb else "number", default, 0.0, MAX_RADIANCE,
+                 expected=f"{what} finite, >= 0 and <= {MAX_RADIANCE:g}")
+
+
+def _radius(default):
+    return Param("number", default, 0.0, 180.0, open_lo=True, open_hi=True,
+                 expected="an angular radius in degrees, > 0 and < 180")
+
+
+_ELEVATION = Param("number", 35.0, -90.0, 90.0, expected="degrees above the horizon, from -90 to 90")
+_AZIMUTH = Param("number", 30.0, expected="a finite number of degrees")
+_DIR = Param("dir", None, expected="a non-zero finite direction x/y/z")
+
+PARAMS = {
+    "sky": {"elevation": _ELEVATION, "azimuth": _AZIMUTH, "radius": _radius(0.27), "sun": _radiance(5.0e4),
+            "sky": _radiance(1.0), "ground": _radiance(0.3)},
+    "uniform": {"value": _radiance((1.0, 1.0, 1.0), rgb=True)},
+    "direction": {"dir": _DIR, "elevation": _ELEVATION, "azimuth": _AZIMUTH, "radius": _radius(5.0),
+                  "intensity": _radiance((100.0, 100.0, 100.0), rgb=True)},
+    "axes": {},
+}
+
+
+def _shown(text, limit=40):
+    """A value as the error quotes it (a 5000-digit string is cut)."""
+    text = str(text)
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} characters)"
+
+
+def _numbers(text):
+    """'1/2/3' -> [1.0, 2.0, 3.0]; None when a part is not a number."""
     try:
-        return float(params.pop(key, default))
-    except ValueError:
-        raise InputError(where, f"{key}={params.get(key)!r} is not a number") from None
+        return [float(p) for p in text.split("/")]
+    except ValueError:  # also a decimal string longer than Python converts
+        return None
 
 
-def _rgb(params, key, default, where):
-    raw = params.pop(key, None)
-    if raw is None:
-        return np.asarray(default, dtype=np.float64)
+def _value(key, raw, p, where):
+    """Parse and range-check one parameter's text."""
+    bad = f"{key}={_shown(raw)}"
+    parts = _numbers(raw)
+    counts = {"number": (1,), "rgb": (1, 3), "dir": (3,)}[p.kind]
+    if parts is None or len(parts) not in counts:
+        shape = {"number": "is not a number", "rgb": "is not a number or r/g/b", "dir": "is not x/y/z"}[p.kind]
+        raise InputError(where, f"{bad} {shape} (expected {key}: {p.expected})")
+    a = np.array(parts, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise InputError(where, f"{bad} is not finite (expected {key}: {p.expected})")
+    if p.kind == "dir":
+        if not np.abs(a).max() > 0:
+            raise InputError(where, f"{bad} has no direction (expected {key}: {p.expected})")
+        with np.errstate(over="ignore", under="ignore"):
+            norm = np.linalg.norm(a)
+        if not (np.isfinite(norm) and norm > 0):  # 1e308/1e308/0, 1e-300/0/0: scale first
+            a = a / np.abs(a).max()
+            norm = np.linalg.norm(a)
+        return a / norm
+    low = a <= p.lo if p.open_lo else a < p.lo
+    high = a >= p.hi if p.open_hi else a > p.hi
+    if (low | high).any():
+        raise InputError(where, f"{bad} is out of range (expected {key}: {p.expected})")
+    if p.kind == "rgb":
+        return np.array(parts * 3 if len(parts) == 1 else parts)
+    return parts[0]
+
+
+def _size(raw, where):
+    """A lat-long width: an even integer >= 2 (text or number)."""
+    text = str(raw).strip()
     try:
-        parts = [float(p) for p in raw.split("/")]
+        n = int(text)  # exact for any integer text Python converts (4300 digits)
     except ValueError:
-        raise InputError(where, f"{key}={raw!r} is not a number or r/g/b") from None
-    if len(parts) not in (1, 3):
-        raise InputError(where, f"{key}={raw!r} (expected one number or r/g/b)")
-    return np.array(parts * 3 if len(parts) == 1 else parts)
+        parts = _numbers(text)  # '1e3', '512.0'
+        x = parts[0] if parts is not None and len(parts) == 1 else float("nan")
+        n = int(x) if np.isfinite(x) and x == int(x) else None
+    if n is None or n < 2 or n % 2:
+        raise InputError(where, f"size={_shown(raw)} is not valid (expected size: {SIZE_RULE})")
+    return n
 
 
-def _disk_dir(params, where):
-    raw = params.pop("dir", None)
-    if raw is not None:
-        try:
-            d = np.array([float(p) for p in raw.split("/")])
-        except ValueError:
-            d = np.zeros(1)
-        if d.shape != (3,) or not np.linalg.norm(d) > 0:
-            raise InputError(where, f"dir={raw!r} (expected a non-zero direction x/y/z)")
-        return d / np.linalg.norm(d)
-    return direction_from_angles(_float(params, "elevation", 35.0, where), _float(params, "azimuth", 30.0, where))
+def _split(text, where):
+    """'a=1,b=2:c=3' -> {'a': '1', 'b': '2', 'c': '3'}; a key given twice or without a value is refused."""
+    out = {}
+    for part in re.split(r"[,:]", text or ""):
+        if not part.strip():
+            continue
+        key, eq, value = part.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise InputError(where, f"parameter {_shown(part)} is not key=value (expected key=value, separated by commas)")
+        if key in out:
+            raise InputError(where, f"parameter {key} is given twice (expected each parameter once)")
+        out[key] = value.strip()
+    return out
+
+
+def parse_spec(spec, size=None):
+    """Validate `procedural:NAME[:k=v,...]` without rendering anything: -> (name, params, size).
+
+    `params` holds every parameter the generator reads, parsed (floats; r/g/b as three-vectors;
+    dir as a unit vector) with the defaults filled in; `size` is the lat-long width (the spec's
+    own size= wins over the argument, then DEFAULT_SIZE). Any parameter that is unknown, not a
+    number, non-finite or out of its range raises one InputError naming it and its range."""
+    spec = str(spec)
+    where = spec if len(spec) <= 200 else spec[:120] + f"... ({len(spec)} characters)"
+    if not spec.startswith("procedural:"):
+        raise InputError(where, f"not a procedural spec (expected procedural:NAME, NAME one of {', '.join(GENERATORS)})")
+    name, _, rest = spec[len("procedural:"):].partition(":")
+    if name not in GENERATORS:
+        raise InputError(where, f"unknown procedural environment {_shown(name)} (expected one of {', '.join(GENERATORS)})")
+    raw = _split(rest, where)
+    allowed = PARAMS[name]
+    unknown = sorted(k for k in raw if k not in allowed and k != "size")
+    if unknown:
+        known = ", ".join([*allowed, "size"])
+        raise InputError(where, f"unknown parameter(s) {', '.join(unknown)} for procedural:{name} (expected {known})")
+    if name == "direction" and "dir" in raw and ({"elevation", "azimuth"} & set(raw)):
+        raise InputError(where, "dir= and elevation=/azimuth= are both given (expected one way of naming the direction)")
+    params = {}
+    for key, p in allowed.items():
+        if key in raw:
+            params[key] = _value(key, raw[key], p, where)
+        elif p.default is not None and not (key in ("elevation", "azimuth") and "dir" in raw):
+            params[key] = np.array(p.default, dtype=np.float64) if p.kind == "rgb" else float(p.default)
+    size = _size(raw["size"] if "size" in raw else (DEFAULT_SIZE if size is None else size), where)
+    return name, params, size
 
 
 def _render(size, smooth, disk=None):
@@ -125,12 +256,14 @@ def _render(size, smooth, disk=None):
     return EnvMap("latlong", out.reshape(1, h, w, 3).astype(np.float32))
 
 
+# ------------------------------------------------------------------------------ generators
+# Each takes the parameters parse_spec returns (validated, defaults filled in).
 def sky(params, size, where):
-    sun_dir = direction_from_angles(_float(params, "elevation", 35.0, where), _float(params, "azimuth", 30.0, where))
-    radius = np.radians(_float(params, "radius", 0.27, where))
-    sun = _float(params, "sun", 5.0e4, where)
-    scale = _float(params, "sky", 1.0, where)
-    ground = _float(params, "ground", 0.3, where)
+    sun_dir = direction_from_angles(params["elevation"], params["azimuth"])
+    radius = np.radians(params["radius"])
+    sun = params["sun"]
+    scale = params["sky"]
+    ground = params["ground"]
     zenith = np.array([0.18, 0.32, 0.80]) * scale
     horizon = np.array([0.75, 0.80, 0.92]) * scale
     glow = np.array([1.0, 0.75, 0.45]) * scale
@@ -150,17 +283,15 @@ def sky(params, size, where):
 
 
 def uniform(params, size, where):
-    value = _rgb(params, "value", (1.0, 1.0, 1.0), where)
+    value = params["value"]
     h = max(size // 2, 1)
     return EnvMap("latlong", np.broadcast_to(value, (1, h, size, 3)).astype(np.float32))
 
 
 def direction(params, size, where):
-    centre = _disk_dir(params, where)
-    radius = np.radians(_float(params, "radius", 5.0, where))
-    intensity = _rgb(params, "intensity", (100.0, 100.0, 100.0), where)
-    if not 0.0 < radius < np.pi:
-        raise InputError(where, f"radius {np.degrees(radius)} degrees (expected between 0 and 180)")
+    centre = params["dir"] if "dir" in params else direction_from_angles(params["elevation"], params["azimuth"])
+    radius = np.radians(params["radius"])
+    intensity = params["intensity"]
     return _render(size, lambda d: np.zeros(d.shape[:-1] + (3,)), (centre, radius, intensity))
 
 
@@ -177,12 +308,17 @@ def axes(params, size, where):
 GENERATORS = {"sky": sky, "uniform": uniform, "direction": direction, "axes": axes}
 
 
+# ------------------------------------------------------------------------------ cache
+# A kept rendering is a .npy file followed by a trailer: TRAILER_MAGIC and the sha256 of the file
+# name (the key) and the .npy bytes, so a truncated, flipped, emptied or hand-edited file -- or a
+# valid rendering of another spec copied under this name -- fails the check and is rendered again.
+TRAILER_MAGIC = b"bake-sha256:"
+_TRAILER_BYTES = len(TRAILER_MAGIC) + 32
+
+
 def _cache_file(spec, size):
     """Where a rendering of (spec, size) is kept: keyed by this file's source too, so editing a
     generator never serves an old rendering. None when caching is off (BAKE_PROCEDURAL_CACHE=0)."""
-    import hashlib
-    import os
-
     from bake.runtime import cache_dir
 
     if os.environ.get("BAKE_PROCEDURAL_CACHE", "1") == "0":
@@ -199,52 +335,67 @@ def _source():
         return f.read()
 
 
-def _cached(path):
+def _digest(path, payload):
+    h = hashlib.sha256(path.name.encode())
+    h.update(payload)
+    return h.digest()
+
+
+def _cached(path, size):
+    """The kept rendering at `path` if it is intact and of the expected shape, else None."""
     try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError):  # absent, or damaged: render again
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError:  # absent (or unreadable): render again
         return None
-    ok = data.dtype == np.float32 and data.ndim == 4 and data.shape[0] == 1 and data.shape[-1] == 3
-    return data if ok and np.isfinite(data).all() else None
+    n = len(raw) - _TRAILER_BYTES
+    if n <= 0 or raw[n : n + len(TRAILER_MAGIC)] != TRAILER_MAGIC:
+        return None
+    payload = memoryview(raw)[:n]
+    if _digest(path, payload) != raw[n + len(TRAILER_MAGIC) :]:
+        return None
+    try:
+        data = np.load(io.BytesIO(payload), allow_pickle=False)
+    except (OSError, ValueError, EOFError):  # cannot happen to a file that passed its checksum
+        return None
+    ok = data.dtype == np.float32 and data.shape == (1, size // 2, size, 3)
+    return data if ok else None
 
 
 def _keep(path, data):
-    import io
-
     from bake.fileio import write_bytes
 
     buf = io.BytesIO()
     np.save(buf, data, allow_pickle=False)
+    payload = buf.getvalue()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_bytes(path, buf.getvalue())
+        write_bytes(path, payload + TRAILER_MAGIC + _digest(path, payload))
     except OSError:  # a read-only cache is not an error: the next run renders again
         pass
 
 
-def make(spec, size=None):
-    """Render `spec` (see the module docstring). A rendering is kept in
-    $BAKE_CACHE_DIR/procedural (the sky takes ~0.4 s to render, ~5 ms to load); only specs that
-    rendered without error are kept, so a cached spec was validated when it was made."""
-    from bake.ingest import parse_params
+def _check_rendered(data, where):
+    """A generator given valid parameters never makes a NaN, infinite or negative texel; if one
+    ever did, the input gate's own policy check refuses it (never written, never kept)."""
+    from bake.ingest import apply_policy
 
-    body = spec[len("procedural:") :]
-    name, _, rest = body.partition(":")
-    if name not in GENERATORS:
-        raise InputError(spec, f"unknown procedural environment {name!r} (expected one of {', '.join(GENERATORS)})")
-    params = parse_params(rest, spec)
-    size = int(_float(params, "size", size or DEFAULT_SIZE, spec))
-    if size < 2:
-        raise InputError(spec, f"size {size} (expected at least 2)")
+    apply_policy(data.reshape(-1, data.shape[-2], 3), "error", where)
+
+
+def make(spec, size=None):
+    """Render `spec` (see the module docstring), validated first by parse_spec. A rendering is
+    kept in $BAKE_CACHE_DIR/procedural (the sky takes ~0.4 s to render, ~5 ms to load) with a
+    checksum that is verified on every load; only renderings that passed the non-finite check
+    are kept."""
+    name, params, size = parse_spec(spec, size)
     path = _cache_file(spec, size)
-    data = _cached(path) if path is not None else None
-    if data is not None:
-        env = EnvMap("latlong", data)
-    else:
-        env = GENERATORS[name](params, size, spec)
-        if params:
-            raise InputError(spec, f"unknown parameter(s) {', '.join(sorted(params))} for procedural:{name}")
+    data = _cached(path, size) if path is not None else None
+    if data is None:
+        data = GENERATORS[name](params, size, spec).data
+        _check_rendered(data, spec)
         if path is not None and name != "uniform":  # uniform is a broadcast: nothing to save
-            _keep(path, np.ascontiguousarray(env.data, np.float32))
+            _keep(path, np.ascontiguousarray(data, np.float32))
+    env = EnvMap("latlong", data)
     env.meta.update(source=spec, colorspace="Linear Rec.709 (sRGB)", colorspace_assumed="procedural (linear)")
     return env

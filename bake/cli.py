@@ -99,6 +99,13 @@ def _gated(cmd, callback):
 
     @functools.wraps(callback)
     def run(*args, **kwargs):
+        import math
+
+        for p in cmd.params:  # click's FloatRange lets NaN through (every comparison with it is false)
+            v = kwargs.get(p.name)
+            for x in (v if isinstance(v, (list, tuple)) else [v]):
+                if isinstance(x, float) and not math.isfinite(x):
+                    raise click.BadParameter(f"{x} is not a finite number (expected a finite number)", param=p)
         if outs:
             from bake.gates import outputs
 

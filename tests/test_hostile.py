@@ -474,3 +474,15 @@ def test_bad_config(tmp_path, name, command):
     one_error_line(code, err)
     assert _snapshot(tmp_path) == before
     assert not (tmp_path / "out").exists() and not Path("/tmp/bake-hostile.json").exists()
+
+
+def test_side_file_that_is_the_input_is_refused(tmp_path):
+    """An irradiance map written beside OUT.json as OUT.cube.exr: named by no argument, still
+    never written over the input it was computed from (the write-time guard in bake.fileio)."""
+    src = tmp_path / "sky.cube.exr"
+    _oiio_write(src, _good(16))
+    before = _snapshot(tmp_path)
+    code, _, err = run_cli("irradiance", src, tmp_path / "sky.json", "--basis", "cube", "--size", "4")
+    line = one_error_line(code, err)
+    assert "input" in line, line
+    assert _snapshot(tmp_path) == before

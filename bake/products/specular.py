@@ -60,6 +60,7 @@ QUALITY = {"draft": 24, "production": 96, "reference": None}
 # Level 1 (3/4 of all sampled texels, a lobe only a few source texels wide) thus gets S / 2.
 S_MIN = 8
 S_MAX = 8192
+SAMPLES_MAX = 1 << 16  # a --samples count beyond this is a typo (reference mode integrates exactly)
 
 
 def level_samples(base, level):
@@ -392,8 +393,8 @@ def prefilter(
         raise ConfigError("--lobe", f"unknown lobe {lobe!r} (expected one of {', '.join(LOBES)})")
     if quality not in QUALITY:
         raise ConfigError("--quality", f"unknown quality {quality!r} (expected one of {', '.join(QUALITY)})")
-    if samples is not None and samples < 1:
-        raise ConfigError("--samples", f"{samples} samples (expected at least 1)")
+    if samples is not None and not 1 <= samples <= SAMPLES_MAX:
+        raise ConfigError("--samples", f"{samples} samples (expected 1 .. {SAMPLES_MAX} per texel)")
     exact = samples is None and quality == "reference"
     sizes = level_sizes(size, layout, min_size)
     rough = level_roughness(len(sizes), mapping)

@@ -106,8 +106,15 @@ def _corrupt_header(d):
 
 
 def _huge_header(d):
-    (d / "huge.hdr").write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 400000 +X 800000\n" + b"\x00" * 64)
+    (d / "huge.hdr").write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 30000 +X 60000\n" + b"\x00" * 64)
     return d / "huge.hdr"
+
+
+def _over_budget(d):
+    """A valid 512x256 image: 6 MB of pixels, over the 401 MB budget these cases run with (400 MB is
+    the base a warm process is counted at)."""
+    _oiio_write(d / "big.exr", np.ones((256, 512, 3), np.float32))
+    return d / "big.exr"
 
 
 def _nan_pixel(d):
@@ -171,9 +178,16 @@ def _face_pattern_missing(d):
 
 BAD_INPUTS = {
     "missing": _missing, "empty": _empty, "text": _text, "truncated": _truncated, "corrupt header": _corrupt_header,
-    "huge header": _huge_header, "nan pixel": _nan_pixel, "inf pixel": _inf_pixel, "negative pixel": _negative_pixel,
+    "huge header": _huge_header, "over the budget": _over_budget, "nan pixel": _nan_pixel, "inf pixel": _inf_pixel, "negative pixel": _negative_pixel,
     "bad aspect": _bad_aspect, "fifo": _fifo, "char device": _chardev, "link to char device": _link_to_chardev,
     "empty folder": _empty_folder, "folder with a fifo": _folder_with_fifo, "missing face": _face_pattern_missing,
+}
+BAD_INPUT_SAYS = {  # what the one error line must say for each class (so no case passes for another reason)
+    "missing": "does not exist", "empty": "empty", "text": "cannot read", "truncated": "cannot read",
+    "corrupt header": "cannot read", "huge header": "cannot read", "over the budget": "budget", "nan pixel": "NaN, infinite or negative",
+    "inf pixel": "NaN, infinite or negative", "negative pixel": "NaN, infinite or negative", "bad aspect": "layout",
+    "fifo": "named pipe", "char device": "character device", "link to char device": "character device",
+    "empty folder": "no file for face", "folder with a fifo": "named pipe", "missing face": "no file for face",
 }
 PIXEL_CLASSES = {"nan pixel", "inf pixel", "negative pixel"}  # readable files with bad radiance
 BAD_PROCEDURAL = [
@@ -218,11 +232,11 @@ def test_bad_file_input(tmp_path, command, ext, bad):
     src = BAD_INPUTS[bad](ins)
     before = _snapshot(ins)
     argv, _ = COMMANDS[command]
-    code, out, err = run_cli(*argv(str(src), str(outs / f"result{ext}")))
+    code, out, err = run_cli(*argv(str(src), str(outs / f"result{ext}")), env={"BAKE_MEMORY_BUDGET": "401M"})
     if command == "info" and bad in PIXEL_CLASSES:  # info counts bad pixels: that is its correct output
         assert code == 0 and re.search(r"non-finite or negative\s+1$", out, re.M), (code, out, err)
     else:
-        one_error_line(code, err)
+        assert BAD_INPUT_SAYS[bad] in one_error_line(code, err)
     assert list(outs.iterdir()) == [], "an output was left behind"
     assert _snapshot(ins) == before, "an input changed"
 
@@ -314,7 +328,11 @@ def test_output_that_is_not_a_file_is_refused(tmp_path, target):
     ["specular", "procedural:uniform:size=16", "{out}.ktx2", "--size", "100000"],
     ["dfg", "{out}.exr", "--size", "100000"],
     ["ltc", "{out}.json", "--size", "100000"],
-], ids=["cube 1e5", "latlong odd", "octahedral odd", "specular 1e5", "dfg 1e5", "ltc 1e5"])
+    ["irradiance", "procedural:uniform:size=16", "{out}.json", "--basis", "cube", "--size", "100000"],
+    ["pattern", "{out}.ktx2", "--size", "131072"],
+    ["specular", "procedural:uniform:size=16", "{out}.ktx2", "--size", "8", "--samples", "100000000"],
+], ids=["cube 1e5", "latlong odd", "octahedral odd", "specular 1e5", "dfg 1e5", "ltc 1e5", "irradiance 1e5",
+        "pattern 2^17", "samples 1e8"])
 def test_sizes_refused_before_any_allocation(tmp_path, argv):
     code, _, err = run_cli(*[a.replace("{out}", str(tmp_path / "o")) for a in argv])
     one_error_line(code, err)
@@ -392,20 +410,28 @@ def _set(d, at, value):
     d[at[-1]] = value
 
 
-def _toml(d):
+def _toml_value(v):
     import json
 
+    if isinstance(v, float) and not np.isfinite(v):
+        return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return json.dumps(v)
+
+
+def _toml(d):
+    """A config dict as TOML (tables for nested dicts, inline tables inside lists)."""
     lines = []
 
     def table(prefix, t):
-        scalars = {k: v for k, v in t.items() if not isinstance(v, dict)}
         if prefix:
             lines.append(f"[{prefix}]")
-        for k, v in scalars.items():
-            if isinstance(v, float) and not np.isfinite(v):
-                lines.append(f"{k} = {'nan' if np.isnan(v) else ('inf' if v > 0 else '-inf')}")
-            else:
-                lines.append(f"{k} = {json.dumps(v)}")
+        for k, v in t.items():
+            if not isinstance(v, dict):
+                lines.append(f"{k} = {_toml_value(v)}")
         for k, v in t.items():
             if isinstance(v, dict):
                 table(f"{prefix}.{k}" if prefix else k, v)
@@ -422,38 +448,44 @@ def _config_mutations():
         for bad in (float("nan"), float("inf"), float("-inf")):
             d = copy.deepcopy(BASE)
             _set(d, at, bad)
-            out[f"{'.'.join(map(str, at))}={bad}"] = d
+            out[f"{'.'.join(map(str, at))}={bad}"] = (d, "not a finite number")
 
-    def m(name, fn):
+    def m(name, fn, needle):
         d = copy.deepcopy(BASE)
         fn(d)
-        out[name] = d
+        out[name] = (d, needle)
 
-    m("manifest absolute", lambda d: d["bake"].update(manifest="/tmp/bake-hostile-manifest.json"))
-    m("manifest ..", lambda d: d["bake"].update(manifest="../../x.json"))
-    m("manifest is an output", lambda d: d["bake"].update(manifest="conv.exr"))
-    m("name ..", lambda d: d["bake"].update(name="../../x"))
-    m("name with a slash", lambda d: d["bake"].update(name="a/b"))
-    m("name dots", lambda d: d["bake"].update(name=".."))
-    m("output ./ twin", lambda d: d["products"]["dfg"].update(output="./irr.json"))
-    m("output a/../ twin", lambda d: d["products"]["dfg"].update(output="sub/../irr.json"))
-    m("output is the manifest", lambda d: d["products"]["dfg"].update(output="manifest.json"))
-    m("output is the run report", lambda d: d["products"]["dfg"].update(output="bake-run.json"))
-    m("output is a side file", lambda d: d["products"]["conv"].update(output="irr.cube.exr"))
-    m("output absolute", lambda d: d["products"]["dfg"].update(output="/tmp/bake-hostile.json"))
-    m("output ..", lambda d: d["products"]["dfg"].update(output="../dfg.json"))
-    m("source is a fifo", lambda d: d["sources"]["sky"].update(input="pipe.exr"))
-    m("source is a char device", lambda d: d["sources"]["sky"].update(input="/dev/zero"))
-    m("source missing", lambda d: d["sources"]["sky"].update(input="nope.exr"))
-    m("source procedural nan", lambda d: d["sources"]["sky"].update(input="procedural:uniform:value=nan"))
-    m("source procedural huge", lambda d: d["sources"]["sky"].update(input="procedural:uniform:size=1000000"))
-    m("size huge", lambda d: d["products"]["conv"].update(size=100000))
-    m("latlong size odd", lambda d: d["products"]["conv"].update(size=3))
+    m("manifest absolute", lambda d: d["bake"].update(manifest="/tmp/bake-hostile-manifest.json"), 'leaves the output folder')
+    m("manifest ..", lambda d: d["bake"].update(manifest="../../x.json"), 'leaves the output folder')
+    m("manifest is an output", lambda d: d["bake"].update(manifest="irr.json"), 'is also written by')
+    m("name ..", lambda d: d["bake"].update(name="../../x"), 'not a plain name')
+    m("name with a slash", lambda d: d["bake"].update(name="a/b"), 'not a plain name')
+    m("name dots", lambda d: d["bake"].update(name=".."), 'not a plain name')
+    m("output ./ twin", lambda d: d["products"]["dfg"].update(output="./irr.json"), 'is also written by')
+    m("output a/../ twin", lambda d: d["products"]["dfg"].update(output="sub/../irr.json"), 'leaves the output folder')
+    m("output is the manifest", lambda d: d["products"]["dfg"].update(output="manifest.json"), 'is also written by')
+    m("output is the run report", lambda d: d["products"]["dfg"].update(output="bake-run.json"), 'is also written by')
+    m("output is a side file", lambda d: d["products"]["conv"].update(output="irr.cube.exr"), 'is also written by')
+    m("output absolute", lambda d: d["products"]["dfg"].update(output="/tmp/bake-hostile.json"), 'output')
+    m("output ..", lambda d: d["products"]["dfg"].update(output="../dfg.json"), 'output')
+    m("source is a fifo", lambda d: d["sources"]["sky"].update(input="pipe.exr"), 'named pipe')
+    m("source is a char device", lambda d: d["sources"]["sky"].update(input="/dev/zero"), 'character device')
+    m("source missing", lambda d: d["sources"]["sky"].update(input="nope.exr"), 'does not exist')
+    m("source procedural nan", lambda d: d["sources"]["sky"].update(input="procedural:uniform:value=nan"), 'value')
+    m("source procedural huge", lambda d: d["sources"]["sky"].update(input="procedural:uniform:size=1000000"), 'budget')
+    m("size over the schema", lambda d: d["products"]["conv"].update(size=100000), 'out of range')
+    m("size over the budget", lambda d: d["products"]["conv"].update(to="cube", size=8192), 'budget')
+    m("latlong size odd", lambda d: d["products"]["conv"].update(size=3), 'even size')
+    m("irradiance map over the budget", lambda d: d["products"]["irr"].update(size=4096), 'budget')
+    m("reversed roughness", lambda d: (d.pop("products"), d.update(scene={"materials": [
+        {"name": "m", "roughness": [1.0, 0.0]}]})), 'not a range')
+    m("nan roughness", lambda d: (d.pop("products"), d.update(scene={"materials": [
+        {"name": "m", "roughness": float("nan")}]})), 'not a finite number')
     m("output is the source", lambda d: (d["sources"]["sky"].update(input="env.exr"),
                                          d["products"]["conv"].update(output="env.exr"),
-                                         d["bake"].update(output_dir=".")))
+                                         d["bake"].update(output_dir=".")), 'input')
     m("output is the config", lambda d: (d["products"]["dfg"].update(output="cfg.json"),
-                                         d["bake"].update(output_dir=".")))
+                                         d["bake"].update(output_dir=".")), 'input')
     return out
 
 
@@ -463,15 +495,15 @@ CONFIG_MUTATIONS = _config_mutations()
 @pytest.mark.parametrize("command", ["run", "plan", "run --dry-run"])
 @pytest.mark.parametrize("name", sorted(CONFIG_MUTATIONS))
 def test_bad_config(tmp_path, name, command):
-    d = CONFIG_MUTATIONS[name]
+    d, needle = CONFIG_MUTATIONS[name]
     os.mkfifo(tmp_path / "pipe.exr")
     _oiio_write(tmp_path / "env.exr", _good())
     cfg = tmp_path / "cfg.json"  # TOML inside; the name lets a product output claim it
     cfg.write_text(_toml(d))
     before = _snapshot(tmp_path)
     cache = [] if command == "plan" else ["--cache-dir", tmp_path / "cache"]
-    code, _, err = run_cli(*command.split(), cfg, *cache)
-    one_error_line(code, err)
+    code, _, err = run_cli(*command.split(), cfg, *cache, env={"BAKE_MEMORY_BUDGET": "2G"})
+    assert needle in one_error_line(code, err)
     assert _snapshot(tmp_path) == before
     assert not (tmp_path / "out").exists() and not Path("/tmp/bake-hostile.json").exists()
 

@@ -18,6 +18,9 @@ def pattern_levels(size, channels=4):
     """The full mip chain of the pattern cube: (6, n, n, channels) float32 arrays, largest first."""
     if size < 1 or size & (size - 1):
         raise ConfigError("--size", f"{size} is not a power of two (expected 1, 2, 4, ...)")
+    from bake.gates import budget
+
+    budget.check_layout_size("cube", size, "--size", f"a pattern cube of size {size}", per_texel=4 * channels * 4)
     levels = []
     m, n = 0, size
     while n >= 1:

@@ -817,6 +817,11 @@ def bake(env: EnvMap, bases, settings: Settings = None, exact=False):
     settings = settings or Settings()
     if settings.window not in WINDOWS:
         raise ConfigError("--window", f"unknown window {settings.window!r} (expected one of {', '.join(WINDOWS)})")
+    from bake.gates import budget
+
+    for b in bases:  # the exact maps, before any allocation
+        if b in MAP_BASES:
+            budget.check_layout_size(b, settings.size, "--size", f"a {b} irradiance map of size {settings.size}")
     check_finite(env, env.meta.get("source", "input"))
     ctx = Context(env, settings)
     # Project SH once at the highest order any basis needs.

@@ -228,9 +228,8 @@ def _new_temp(path: Path, suffix):
             with _lock:
                 _live.discard(str(tmp))
             continue
-        except BaseException:
-            with _lock:
-                _live.discard(str(tmp))
+        except BaseException:  # a signal just after the file was created: it is ours, remove it
+            _drop(tmp)
             raise
         os.close(fd)
         return tmp

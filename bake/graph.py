@@ -21,8 +21,10 @@ Cache layout (default $BAKE_CACHE_DIR/products, else ~/.cache/bake/products):
     <root>/tmp/                                             entries being built
 An entry is built in a fresh folder under tmp/ and renamed into place in one os.rename, so it is
 either complete or absent: a run killed mid-write leaves only a stray tmp folder (removed by a
-later run once it is an hour old). info.json lists the sha256 of every file in the entry and is
-checked on every read; a damaged entry is moved aside and rebuilt. Two runs that build the same
+later run once it is an hour old). info.json lists the sha256 of every file in the entry and carries
+the sha256 of its own canonical JSON (so the metadata it serves, the irradiance coefficients
+among them, is checked too); both are checked on every read, and a damaged entry is moved aside
+and rebuilt. Two runs that build the same
 entry at once both succeed: the second rename finds the entry present and drops its own copy
 (the bytes are the same, see the determinism note in docs/pipeline.md). No lock is needed.
 
@@ -31,6 +33,7 @@ whose bytes already match is not rewritten, so its mtime stays (make stays incre
 """
 
 import contextlib
+import copy
 import hashlib
 import importlib.util
 import io
@@ -193,12 +196,22 @@ def default_cache_dir():
     return cache_dir() / "products"
 
 
+INFO_DIGEST = "info_sha256"  # info.json's own checksum: sha256 of canonical() of the rest of it
+
+
 class Cache:
-    """Content-addressed entries; see the module docstring for the atomicity argument."""
+    """Content-addressed entries; see the module docstring for the atomicity argument.
+
+    Everything an entry serves is verified before it is used: info.json carries the sha256 of its
+    own canonical JSON (INFO_DIGEST) and lists the sha256 of every other file, and the entry must
+    hold exactly those files. `get` reads and verifies an entry once, `info` then serves that
+    verified copy (never a second read that could differ); a damaged entry is moved aside and
+    computed again, never an error."""
 
     def __init__(self, root=None):
         self.root = Path(root) if root is not None else default_cache_dir()
         self.tmp = self.root / "tmp"
+        self._served = {}  # key -> the info verified by get() or written by put() in this process
         try:
             self.tmp.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -226,23 +239,54 @@ class Cache:
     def get(self, key):
         """The entry folder if it is present and intact, else None (a damaged one is moved aside)."""
         p = self.path(key)
-        info = p / "info.json"
-        if not info.exists():
+        self._served.pop(key, None)
+        for stray in (p.parent, p):  # a file where a folder belongs (hand-made, foreign) is damage too
+            if os.path.lexists(stray) and not stray.is_dir():
+                self._move_aside(stray, key)
+                return None
+        if not os.path.lexists(p):
             return None
-        try:
-            doc = json.loads(info.read_text(encoding="utf-8"))
-            ok = doc.get("key") == key and all(
-                (p / rel).is_file() and sha256_file(p / rel) == digest for rel, digest in doc["hashes"].items())
-        except (OSError, ValueError, KeyError, TypeError):
-            ok = False
-        if ok:
+        doc = self._verified(key)
+        if doc is not None:
+            self._served[key] = doc
             return p
-        with contextlib.suppress(OSError):
-            os.rename(p, self.tmp / f"damaged-{key[:12]}-{uuid.uuid4().hex[:8]}")
+        self._move_aside(p, key)
         return None
 
+    def _verified(self, key):
+        """The info an entry serves if the entry is intact, else None: info.json parses, its own
+        digest matches its content, it names `key`, and the folder holds exactly the files it
+        lists (plus itself), each with its sha256."""
+        p = self.path(key)
+        try:
+            doc = json.loads((p / "info.json").read_text(encoding="utf-8"))
+            digest = doc.pop(INFO_DIGEST)
+            if digest != sha256_bytes(canonical(doc).encode()) or doc["key"] != key:
+                return None
+            hashes = doc["hashes"]
+            present = {f.relative_to(p).as_posix() for f in p.rglob("*") if f.is_symlink() or not f.is_dir()}
+            if present != {*hashes, "info.json"}:  # a file missing, or one nothing lists
+                return None
+            if not all(sha256_file(p / rel) == want for rel, want in hashes.items()):
+                return None
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):  # unreadable, not JSON, not a dict
+            return None
+        return doc
+
+    def _move_aside(self, p, key):
+        with contextlib.suppress(OSError):
+            os.rename(p, self.tmp / f"damaged-{key[:12]}-{uuid.uuid4().hex[:8]}")
+
     def info(self, key):
-        return json.loads((self.path(key) / "info.json").read_text(encoding="utf-8"))
+        """The entry's info as verified by get() or written by put() in this process (read and
+        checked once, then served from memory); an entry not seen yet is verified now."""
+        doc = self._served.get(key)
+        if doc is None:
+            if self.get(key) is None:
+                raise BakeError(self.path(key), "cache entry is missing or damaged (expected an entry get() or put() "
+                                                "has verified)")
+            doc = self._served[key]
+        return copy.deepcopy(doc)
 
     def put(self, key, fill, replace=False):
         """Build an entry: `fill(folder) -> info dict` writes the files; info.json (with their hashes)
@@ -256,8 +300,11 @@ class Cache:
             for f in sorted(work.rglob("*")):
                 if f.is_file():
                     hashes[f.relative_to(work).as_posix()] = sha256_file(f)
-            info = {**info, "key": key, "hashes": hashes}
-            (work / "info.json").write_text(json.dumps(info, indent=1, sort_keys=True), encoding="utf-8")
+            # served as it reads back from info.json (keys sorted: writers iterate some of them)
+            info = json.loads(json.dumps({**info, "key": key, "hashes": hashes}, sort_keys=True))
+            digest = sha256_bytes(canonical(info).encode())
+            (work / "info.json").write_text(json.dumps({**info, INFO_DIGEST: digest}, indent=1, sort_keys=True),
+                                            encoding="utf-8")
             final = self.path(key)
             final.parent.mkdir(parents=True, exist_ok=True)
             if replace and final.exists():
@@ -269,6 +316,8 @@ class Cache:
                 if not (final / "info.json").exists():
                     raise
                 shutil.rmtree(work, ignore_errors=True)  # another run built the same entry first
+                info = self._verified(key) or info  # its info (same files, its own timings)
+            self._served[key] = info
             return final
         except BaseException:
             shutil.rmtree(work, ignore_errors=True)

@@ -4,20 +4,37 @@ Warp compiles each kernel module once and keeps the object code in its kernel ca
 start loads it in milliseconds. The cache lives in `$BAKE_CACHE_DIR/warp` (default
 `~/.cache/bake/warp`), so a CLI run never recompiles what an earlier run built.
 
+Warp trusts its cache: a truncated or emptied object file or .meta is an exception at load, a
+flipped byte in the object code a crash (SIGSEGV) or wrong numbers (all measured). So bake keeps
+a manifest of the files of every module folder it has seen warp load (`bake-kernels.json` in
+warp's versioned cache folder: sha256, size and stat of each object / .meta file; the .cpp
+source is never read when the object exists) and checks it when warp is initialised: a folder
+whose files no longer match is removed, so warp compiles it again. See `check_kernel_cache`.
+
 A CPU launch runs on one thread but releases the GIL, so `launch_split` cuts a launch into
 contiguous index ranges, one Python thread per range (warp-cpu-notes.md: 1.9x on 2 cores).
 Every output element is written by exactly one thread, so the result does not depend on the
 thread count.
 """
 
+import contextlib
+import functools
+import hashlib
+import json
+import logging
 import os
+import re
+import shutil
 import sys
 import threading
+import time
+import uuid
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 _lock = threading.Lock()
 _wp = None
+log = logging.getLogger("bake.runtime")
 
 
 def cache_dir() -> Path:
@@ -93,8 +110,236 @@ def warp():
             wp.config.enable_backward = False  # no autodiff anywhere: 2.5x faster cold compile
             wp.config.kernel_cache_dir = str(cache_dir() / "warp")
             _init_quietly(wp)
+            _guard_kernel_cache(wp)
             _wp = wp
     return _wp
+
+
+# ------------------------------------------------------------------------------ kernel cache
+KERNEL_MANIFEST = "bake-kernels.json"
+KERNEL_FORMAT = "bake-kernels-1"
+SOURCE_SUFFIXES = (".cpp", ".cu")  # codegen output: never read when the object code exists
+RACY_SECONDS = 2.0  # a file changed within this of its record may change again within the same
+#                     timestamp tick: its stat is not trusted, its bytes are hashed next time (as
+#                     git treats "racily clean" index entries)
+_BUILD_FOLDER = re.compile(r"_p\d+_t\d+$")  # warp's build folder of a compile under way (never touched)
+_kernels = {"root": None, "modules": {}}  # the manifest in memory: {folder: {file: [sha256, stat]}}
+_kernels_lock = threading.Lock()
+_seen_binaries = set()  # object files loaded by this process whose folder is in the manifest
+kernel_check = {}  # the last check's figures: folders, files hashed, removed, milliseconds
+
+
+def _stat_key(st, now):
+    """What says a file is unchanged without reading it; None while a change could share its tick."""
+    if now - st.st_ctime < RACY_SECONDS:
+        return None
+    return [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]
+
+
+def _sha256(path):
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def _guarded_files(folder):
+    """The files of a module folder that warp reads on a cached load (all but the sources)."""
+    return sorted(e.name for e in os.scandir(folder) if not e.name.endswith(SOURCE_SUFFIXES)
+                  and (e.is_symlink() or not e.is_dir()))
+
+
+def _plausible(path):
+    """A file never recorded (a cache warp built before bake kept a manifest) is taken on first
+    sight if it is whole: an ELF object whose section headers lie inside it, a .meta that is a
+    JSON object. Catches truncation and emptying, not a flipped byte."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return False
+    if path.endswith(".o"):
+        if len(data) < 64 or data[:4] != b"\x7fELF" or data[4] not in (1, 2) or data[5] not in (1, 2):
+            return False
+        order = "little" if data[5] == 1 else "big"
+        off, ent, num = (0x28, 0x3A, 0x3C) if data[4] == 2 else (0x20, 0x2E, 0x30)
+        width = 8 if data[4] == 2 else 4
+        shoff = int.from_bytes(data[off : off + width], order)
+        shentsize, shnum = int.from_bytes(data[ent : ent + 2], order), int.from_bytes(data[num : num + 2], order)
+        return shnum > 0 and shentsize > 0 and shoff + shentsize * shnum <= len(data)
+    if path.endswith(".meta"):
+        try:
+            return isinstance(json.loads(data.decode("utf-8")), dict)
+        except ValueError:
+            return False
+    return True
+
+
+def _record(folder, names, now):
+    rec = {}
+    for name in names:
+        p = os.path.join(folder, name)
+        rec[name] = [_sha256(p), _stat_key(os.stat(p), now)]
+    return rec
+
+
+def _remove_module(root, name):
+    """Move a damaged module folder out of warp's sight at once (one rename), then delete it."""
+    src = os.path.join(root, name)
+    dst = os.path.join(root, f".damaged-{name}-{uuid.uuid4().hex[:8]}")
+    try:
+        os.rename(src, dst)
+    except OSError:
+        dst = src
+    shutil.rmtree(dst, ignore_errors=True)
+    if os.path.exists(src):
+        log.warning("%s: damaged kernel cache folder could not be removed", src)
+
+
+def _read_manifest(root):
+    try:
+        with open(os.path.join(root, KERNEL_MANIFEST), encoding="utf-8") as f:
+            doc = json.load(f)
+        if doc.get("format") == KERNEL_FORMAT and isinstance(doc.get("modules"), dict):
+            return {name: rec for name, rec in doc["modules"].items() if _well_formed(rec)}
+    except (OSError, ValueError, AttributeError):  # absent or damaged: every folder is unknown
+        pass
+    return {}
+
+
+def _well_formed(rec):
+    """{file: [sha256 hex, stat key or None]}; a damaged record leaves its folder unknown."""
+    return isinstance(rec, dict) and all(
+        isinstance(v, list) and len(v) == 2 and isinstance(v[0], str)
+        and (v[1] is None or (isinstance(v[1], list) and len(v[1]) == 4)) for v in rec.values())
+
+
+def _write_manifest(root, modules, removed=()):
+    """Merge with what other processes recorded meanwhile, write by temp file + rename. A lost
+    update only means a folder is taken on first sight again at the next start."""
+    merged = {**_read_manifest(root), **modules}
+    for name in removed:
+        merged.pop(name, None)
+    path = os.path.join(root, KERNEL_MANIFEST)
+    tmp = f"{path}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump({"format": KERNEL_FORMAT, "modules": merged}, f, sort_keys=True, separators=(",", ":"))
+        os.replace(tmp, path)
+    except OSError:  # a read-only cache: nothing is recorded, nothing breaks
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+
+
+def check_kernel_cache(root):
+    """Check warp's kernel cache folder `root` against the manifest; remove what does not match.
+
+    A recorded folder must still hold every recorded file with the same bytes: its stat (size,
+    inode, mtime, ctime) is compared first and the file hashed only when that differs (any
+    write changes the ctime, which no tool sets back). A file that is not recorded, in any
+    folder, is taken on first sight if `_plausible`. A folder that fails is removed and warp
+    compiles it again on its next load. Returns the figures (also kept in `kernel_check`)."""
+    t0 = time.perf_counter()
+    root = os.fspath(root)
+    now = time.time()
+    known = _read_manifest(root)
+    modules, removed, hashed, dirty = {}, [], 0, False
+    try:
+        entries = [e.name for e in os.scandir(root) if e.is_dir(follow_symlinks=False) and e.name.startswith("wp_")
+                   and not _BUILD_FOLDER.search(e.name)]
+    except OSError:
+        entries = []
+    for name in sorted(entries):
+        folder = os.path.join(root, name)
+        rec = known.get(name) or {}
+        try:
+            names = _guarded_files(folder)
+            ok, new = True, {}
+            for fname, (digest, stat) in rec.items():
+                p = os.path.join(folder, fname)
+                st = os.stat(p)
+                key = [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]
+                if stat != key:
+                    hashed += 1
+                    if _sha256(p) != digest:
+                        ok = False
+                        break
+                    dirty |= stat != _stat_key(st, now)
+                new[fname] = [digest, _stat_key(st, now)]
+            unrecorded = [n for n in names if n not in rec]
+            if ok and unrecorded:
+                ok = all(_plausible(os.path.join(folder, n)) for n in unrecorded)
+                if ok:
+                    new.update(_record(folder, unrecorded, now))
+                    hashed += len(unrecorded)
+                    dirty = True
+        except OSError:  # a recorded file is gone, or unreadable
+            ok = False
+        if ok:
+            modules[name] = new
+        else:
+            _remove_module(root, name)
+            removed.append(name)
+    gone = [n for n in known if n not in modules and n not in removed]
+    if dirty or removed or gone:
+        _write_manifest(root, modules, removed=[*removed, *gone])
+    with _kernels_lock:
+        _kernels["root"], _kernels["modules"] = root, modules
+    kernel_check.clear()
+    kernel_check.update(folders=len(entries), hashed=hashed, removed=removed, ms=round((time.perf_counter() - t0) * 1e3, 3))
+    if removed:
+        log.info("kernel cache: %d damaged module folder(s) removed (compiled again): %s", len(removed), ", ".join(removed))
+    return dict(kernel_check)
+
+
+def _note_loaded(binary_path):
+    """Record the folder of a module warp has just compiled (or loaded unrecorded) at once, so a
+    change to it before the next start is caught."""
+    folder = os.path.dirname(binary_path)
+    name = os.path.basename(folder)
+    with _kernels_lock:
+        root = _kernels["root"]
+        if root is None or os.path.normpath(os.path.dirname(folder)) != os.path.normpath(root):
+            _seen_binaries.add(binary_path)
+            return
+        rec = _kernels["modules"].get(name) or {}
+        try:
+            names = _guarded_files(folder)
+            missing = [n for n in names if n not in rec]
+            if missing:
+                rec = {**rec, **_record(folder, missing, time.time())}
+                _kernels["modules"][name] = rec
+                _write_manifest(root, {name: rec})
+        except OSError:
+            pass
+        _seen_binaries.add(binary_path)
+
+
+def loaded_kernel_files():
+    """The object files of the modules this process has loaded (tests pick one to damage)."""
+    with _kernels_lock:
+        return sorted(_seen_binaries)
+
+
+def _guard_kernel_cache(wp):
+    """Check the cache (see check_kernel_cache) and have every module load recorded."""
+    try:
+        check_kernel_cache(wp.config.kernel_cache_dir)
+    except Exception:  # noqa: BLE001 - the check must never stop a run; warp then loads as before
+        log.debug("kernel cache check failed", exc_info=True)
+    module = getattr(wp, "Module", None)
+    load = getattr(module, "load", None)
+    if load is None or getattr(load, "_bake_records", False):
+        return
+
+    @functools.wraps(load)
+    def recorded_load(self, *args, **kwargs):
+        exe = load(self, *args, **kwargs)
+        path = getattr(exe, "binary_path", None)
+        if path is not None and path not in _seen_binaries:
+            _note_loaded(path)
+        return exe
+
+    recorded_load._bake_records = True
+    module.load = recorded_load
 
 
 def launch_split(kernel, n, inputs, threads=None):

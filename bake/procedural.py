@@ -32,6 +32,7 @@ import hashlib
 import io
 import os
 import re
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -309,11 +310,12 @@ GENERATORS = {"sky": sky, "uniform": uniform, "direction": direction, "axes": ax
 
 
 # ------------------------------------------------------------------------------ cache
-# A kept rendering is a .npy file followed by a trailer: TRAILER_MAGIC and the sha256 of the file
+# A kept rendering is a .npy file followed by a trailer: TRAILER_MAGIC and the CRC-32 of the file
 # name (the key) and the .npy bytes, so a truncated, flipped, emptied or hand-edited file -- or a
 # valid rendering of another spec copied under this name -- fails the check and is rendered again.
-TRAILER_MAGIC = b"bake-sha256:"
-_TRAILER_BYTES = len(TRAILER_MAGIC) + 32
+# (CRC-32, as the plan store uses: a 1024 sky's 6 MB are checked in ~3 ms here, sha256 took ~5.)
+TRAILER_MAGIC = b"bake-crc32:"
+_TRAILER_BYTES = len(TRAILER_MAGIC) + 4
 
 
 def _cache_file(spec, size):
@@ -336,16 +338,17 @@ def _source():
 
 
 def _digest(path, payload):
-    h = hashlib.sha256(path.name.encode())
-    h.update(payload)
-    return h.digest()
+    return zlib.crc32(payload, zlib.crc32(path.name.encode())).to_bytes(4, "little")
 
 
 def _cached(path, size):
-    """The kept rendering at `path` if it is intact and of the expected shape, else None."""
+    """The kept rendering at `path` if it is intact and of the expected shape, else None. The
+    array is a view of the bytes read (one read, no copy)."""
     try:
         with open(path, "rb") as f:
-            raw = f.read()
+            raw = bytearray(os.fstat(f.fileno()).st_size)
+            if f.readinto(raw) != len(raw):
+                return None
     except OSError:  # absent (or unreadable): render again
         return None
     n = len(raw) - _TRAILER_BYTES
@@ -354,12 +357,18 @@ def _cached(path, size):
     payload = memoryview(raw)[:n]
     if _digest(path, payload) != raw[n + len(TRAILER_MAGIC) :]:
         return None
-    try:
-        data = np.load(io.BytesIO(payload), allow_pickle=False)
-    except (OSError, ValueError, EOFError):  # cannot happen to a file that passed its checksum
+    shape = (1, size // 2, size, 3)
+    try:  # the .npy header: cannot fail on a file that passed its checksum, unless bake wrote it wrong
+        head = io.BytesIO(payload[: min(n, 1 << 16)])
+        version = np.lib.format.read_magic(head)
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        got, fortran, dtype = read_header(head)
+    except (ValueError, EOFError):
         return None
-    ok = data.dtype == np.float32 and data.shape == (1, size // 2, size, 3)
-    return data if ok else None
+    offset = head.tell()
+    if got != shape or fortran or dtype != np.dtype("<f4") or n - offset != 4 * int(np.prod(shape)):
+        return None
+    return np.frombuffer(raw, np.float32, int(np.prod(shape)), offset).reshape(shape)
 
 
 def _keep(path, data):
@@ -385,8 +394,8 @@ def _check_rendered(data, where):
 
 def make(spec, size=None):
     """Render `spec` (see the module docstring), validated first by parse_spec. A rendering is
-    kept in $BAKE_CACHE_DIR/procedural (the sky takes ~0.4 s to render, ~5 ms to load) with a
-    checksum that is verified on every load; only renderings that passed the non-finite check
+    kept in $BAKE_CACHE_DIR/procedural (the sky takes ~0.4 s to render, ~7 ms to load and check)
+    with a checksum that is verified on every load; only renderings that passed the non-finite check
     are kept."""
     name, params, size = parse_spec(spec, size)
     path = _cache_file(spec, size)

@@ -229,6 +229,32 @@ def _write_manifest(root, modules, removed=()):
             os.unlink(tmp)
 
 
+def _check_folder(folder, rec, now):
+    """-> (intact, its record now, files hashed, record changed). Recorded files: stat compared,
+    hashed when it differs. Files never recorded: `_plausible`, then recorded."""
+    new, hashed, changed = {}, 0, False
+    try:
+        for fname, (digest, stat) in rec.items():
+            p = os.path.join(folder, fname)
+            st = os.stat(p)
+            if stat != [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]:
+                hashed += 1
+                if _sha256(p) != digest:
+                    return False, None, hashed, True
+                changed |= stat != _stat_key(st, now)
+            new[fname] = [digest, _stat_key(st, now)]
+        unrecorded = [n for n in _guarded_files(folder) if n not in rec]
+        if unrecorded:
+            if not all(_plausible(os.path.join(folder, n)) for n in unrecorded):
+                return False, None, hashed, True
+            new.update(_record(folder, unrecorded, now))
+            hashed += len(unrecorded)
+            changed = True
+    except OSError:  # a recorded file is gone, or unreadable
+        return False, None, hashed, True
+    return True, new, hashed, changed
+
+
 def check_kernel_cache(root):
     """Check warp's kernel cache folder `root` against the manifest; remove what does not match.
 
@@ -243,38 +269,29 @@ def check_kernel_cache(root):
     known = _read_manifest(root)
     modules, removed, hashed, dirty = {}, [], 0, False
     try:
-        entries = [e.name for e in os.scandir(root) if e.is_dir(follow_symlinks=False) and e.name.startswith("wp_")
-                   and not _BUILD_FOLDER.search(e.name)]
+        listing = list(os.scandir(root))
     except OSError:
-        entries = []
+        listing = []
+    entries = [e.name for e in listing if e.is_dir(follow_symlinks=False) and e.name.startswith("wp_")
+               and not _BUILD_FOLDER.search(e.name)]
+    for e in listing:  # what an earlier removal could not delete
+        if e.name.startswith(".damaged-"):
+            shutil.rmtree(e.path, ignore_errors=True)
     for name in sorted(entries):
         folder = os.path.join(root, name)
         rec = known.get(name) or {}
-        try:
-            names = _guarded_files(folder)
-            ok, new = True, {}
-            for fname, (digest, stat) in rec.items():
-                p = os.path.join(folder, fname)
-                st = os.stat(p)
-                key = [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]
-                if stat != key:
-                    hashed += 1
-                    if _sha256(p) != digest:
-                        ok = False
-                        break
-                    dirty |= stat != _stat_key(st, now)
-                new[fname] = [digest, _stat_key(st, now)]
-            unrecorded = [n for n in names if n not in rec]
-            if ok and unrecorded:
-                ok = all(_plausible(os.path.join(folder, n)) for n in unrecorded)
-                if ok:
-                    new.update(_record(folder, unrecorded, now))
-                    hashed += len(unrecorded)
-                    dirty = True
-        except OSError:  # a recorded file is gone, or unreadable
-            ok = False
+        ok, new, n, changed = _check_folder(folder, rec, now)
+        if not ok and rec:
+            # Another process may have removed and rebuilt this folder since the manifest was read
+            # (it drops the old record first): judge it by the record on disk now before removing it.
+            fresh = _read_manifest(root).get(name) or {}
+            if fresh != rec:
+                ok, new, m, changed = _check_folder(folder, fresh, now)
+                n += m
+        hashed += n
         if ok:
             modules[name] = new
+            dirty |= changed
         else:
             _remove_module(root, name)
             removed.append(name)

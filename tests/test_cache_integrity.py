@@ -335,10 +335,11 @@ def kernel_copy(tmp_path, monkeypatch):
     for p in sorted(real, key=lambda p: sum(f.stat().st_size for f in p.iterdir()))[:6]:
         shutil.copytree(p, root / p.name)
     monkeypatch.setattr(runtime, "RACY_SECONDS", 0.0)  # the copies are seconds old: trust their stat now
+    saved = dict(runtime._kernels)  # this process's record of the real cache, restored after
     first = runtime.check_kernel_cache(root)
     assert first["removed"] == [] and first["folders"] == len(_module_folders(root))
     yield root
-    monkeypatch.setattr(runtime, "_kernels", {"root": str(_real_kernel_cache()), "modules": {}})
+    runtime._kernels.update(saved)
 
 
 def _object(folder):
@@ -400,6 +401,32 @@ def test_kernel_cache_first_sight_and_what_is_never_touched(kernel_copy):
     assert sorted(report["removed"]) == sorted([folders[0].name, folders[1].name])
     assert building.is_dir() and (building / "half.o").exists()
     assert all(p.is_dir() for p in folders[2:])
+
+
+def test_a_folder_rebuilt_by_another_process_is_kept(kernel_copy):
+    """Process A read the manifest; process B then found a folder damaged, removed it (dropping
+    its record), compiled it again: A must judge it by the record on disk now, not remove it."""
+    folders = _module_folders(kernel_copy)
+    victim = folders[0]
+    stale = runtime._read_manifest(str(kernel_copy))
+    flip(_object(victim), 0.3)  # B's rebuild: other bytes than A's record ...
+    manifest = kernel_copy / runtime.KERNEL_MANIFEST
+    doc = json.loads(manifest.read_text())
+    del doc["modules"][victim.name]  # ... and B dropped the old record
+    manifest.write_text(json.dumps(doc))
+    real_read = runtime._read_manifest
+    reads = []
+
+    def read(root):  # A's first read is the stale one
+        reads.append(root)
+        return stale if len(reads) == 1 else real_read(root)
+
+    runtime._read_manifest = read
+    try:
+        report = runtime.check_kernel_cache(kernel_copy)
+    finally:
+        runtime._read_manifest = real_read
+    assert report["removed"] == [] and victim.is_dir()
 
 
 CHILD = textwrap.dedent("""

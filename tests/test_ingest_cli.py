@@ -46,7 +46,15 @@ def latlong_file(tmp_path, name="env.exr", h=16, value=None):
     rng = np.random.default_rng(0)
     px = rng.uniform(0.1, 2.0, (h, 2 * h, 3)).astype(np.float32) if value is None else value
     path = tmp_path / name
-    write_image(path, px, dtype="float")
+    if np.isfinite(px).all():
+        write_image(path, px, dtype="float")
+    else:  # bake's writers refuse NaN / inf (their range policy): a hostile input is written raw
+        import OpenImageIO as oiio
+
+        out = oiio.ImageOutput.create(str(path))
+        assert out.open(str(path), oiio.ImageSpec(px.shape[1], px.shape[0], px.shape[2], oiio.FLOAT))
+        assert out.write_image(np.ascontiguousarray(px, np.float32))
+        out.close()
     return path, px
 
 

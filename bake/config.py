@@ -17,6 +17,9 @@ config file's folder.
 import copy
 import functools
 import json
+import math
+import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,9 +77,14 @@ class Config:
 def load(path, output_dir=None, source_override=None) -> Config:
     """Read, validate and resolve the config at `path`. `output_dir` overrides [bake].output_dir;
     `source_override` replaces the input of the config's only source (bake batch --envs)."""
+    from bake.errors import BakeError
+    from bake.gates.inputs import check_file
+
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(path, "config file does not exist (expected a .toml file)")
+    try:  # a named pipe or a device would block or never end
+        check_file(path, "expected a .toml config file")
+    except BakeError as exc:
+        raise ConfigError(path, exc.what.replace("file does not exist", "config file does not exist")) from None
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
@@ -86,9 +94,13 @@ def load(path, output_dir=None, source_override=None) -> Config:
     return from_dict(data, path, output_dir=output_dir, source_override=source_override)
 
 
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
 def from_dict(data, path="config", output_dir=None, source_override=None) -> Config:
     path = Path(path)
     data = copy.deepcopy(data)
+    refuse_nonfinite(data, path)
     validate_schema(data, path)
     if source_override is not None:
         if len(data["sources"]) != 1:
@@ -99,6 +111,9 @@ def from_dict(data, path="config", output_dir=None, source_override=None) -> Con
     base = path.parent if path.suffix else Path(".")
     general = data.get("bake", {})
     name = general.get("name", path.stem)
+    if not NAME_PATTERN.match(str(name)) or set(str(name)) <= {"."}:
+        raise ConfigError(path, f"bake.name: {name!r} is not a plain name (expected letters, digits, _ . - and no "
+                                "folder separators: it names the default output folder out/<name>)")
     quality = general.get("quality", DEFAULT_QUALITY)
     if output_dir is not None:
         out = Path(output_dir)
@@ -141,6 +156,19 @@ def from_dict(data, path="config", output_dir=None, source_override=None) -> Con
 
 
 # ------------------------------------------------------------------------------------ schema
+def refuse_nonfinite(data, where, at=()):
+    """TOML allows nan and inf, and a JSON Schema range test is false for NaN in both directions:
+    refuse every non-finite number anywhere in a config, naming its key path."""
+    if isinstance(data, dict):
+        for k, v in data.items():
+            refuse_nonfinite(v, where, at + (k,))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            refuse_nonfinite(v, where, at + (i,))
+    elif isinstance(data, float) and not math.isfinite(data):
+        raise ConfigError(where, f"{_key_path(list(at))}: {data} is not a finite number (expected a finite number)")
+
+
 def validate_schema(data, where):
     """Raise one ConfigError for the first (deepest) schema violation, naming its key path."""
     import jsonschema
@@ -231,27 +259,30 @@ def check(cfg: Config):
     w = cfg.path
     for sname, s in cfg.sources.items():
         spec = s["input"]
-        if spec.startswith("procedural:"):
-            from bake import procedural
-            from bake.errors import BakeError
+        from bake.errors import BakeError
+        from bake.gates import inputs
 
-            try:
-                procedural.make(spec, size=8)  # parses the name and parameters (tiny unless size= is given)
-            except BakeError as exc:
-                raise ConfigError(w, f"sources.{sname}.input: {exc.what}") from None
-        else:
-            p = Path(source_path(cfg, spec))
-            if "{face}" in spec:
-                if not p.parent.is_dir():
-                    raise ConfigError(w, f"sources.{sname}.input: folder {p.parent} does not exist (expected the faces' folder)")
-            elif not p.exists():
-                raise ConfigError(w, f"sources.{sname}.input: {p} does not exist (expected an image file, a folder of faces "
-                                     f"or procedural:NAME)")
+        try:  # the input gate: parameters in range, regular files only, within the memory budget
+            inputs.check(source_path(cfg, spec))
+        except BakeError as exc:
+            named = exc.where and exc.where not in (spec, source_path(cfg, spec))  # a face file, a folder entry
+            where = f"{exc.where}: " if named else ("" if spec.startswith("procedural:") else f"{spec} ")
+            raise ConfigError(w, f"sources.{sname}.input: {where}{exc.what}") from None
     outs = {}
     for pname, p in cfg.products.items():
         key = f"products.{pname}"
         if p["type"] in ENV_PRODUCTS and p["source"] not in cfg.sources:
             raise ConfigError(w, f"{key}.source: unknown source {p['source']!r} (expected one of: {', '.join(cfg.sources)})")
+        if p["type"] in ("convert", "specular"):
+            from bake.errors import BakeError
+            from bake.gates import budget
+
+            layout = _convert_layout(p["to"]) if p["type"] == "convert" else p["layout"]
+            per = budget.PER_OUTPUT_TEXEL if p["type"] == "convert" else budget.PER_SPECULAR_TEXEL
+            try:
+                budget.check_layout_size(layout, p["size"], f"{key}.size", per_texel=per)
+            except BakeError as exc:
+                raise ConfigError(w, f"{key}.size: {exc.what}") from None
         if p["type"] == "specular":
             from bake.products.specular import level_sizes
 
@@ -269,9 +300,19 @@ def check(cfg: Config):
             from bake.products.irradiance import parse_bases
 
             try:
-                parse_bases(p["bases"])
+                names = parse_bases(p["bases"])
             except ConfigError as exc:
                 raise ConfigError(w, f"{key}.bases: {exc.what}") from None
+            from bake.errors import BakeError
+            from bake.gates import budget
+            from bake.products.irradiance import MAP_BASES
+
+            for b in names:
+                if b in MAP_BASES:
+                    try:
+                        budget.check_layout_size(b, p["size"], f"{key}.size")
+                    except BakeError as exc:
+                        raise ConfigError(w, f"{key}.size: {exc.what}") from None
         if p["type"] == "dfg":
             from bake.products import dfg
 
@@ -314,13 +355,81 @@ def check(cfg: Config):
         if Path(o["path"]).suffix.lower() != t.container and not (t.name == "gltf" and o["path"].endswith(".gltf")):
             raise ConfigError(w, f"{key}.path: target {t.name} writes {t.container} (got {o['path']!r})")
         outs.setdefault(o["path"], []).append(key)
-    for path, keys in outs.items():
-        if len(keys) > 1:
-            raise ConfigError(w, f"{keys[1]}: output {path!r} is also written by {keys[0]} (expected distinct paths)")
-        if Path(path).is_absolute() or ".." in Path(path).parts:
-            raise ConfigError(w, f"{keys[0]}: output {path!r} must be a relative path inside the output folder")
     if not any("output" in p for p in cfg.products.values()) and not cfg.outputs:
         raise ConfigError(w, "no product has an output and there are no [outputs] (expected at least one file to write)")
+    check_outputs(cfg)
+
+
+def _convert_layout(to):
+    from bake.layouts.cube import PACKINGS
+
+    return "cube" if to in (*PACKINGS, "faces") else to
+
+
+def planned_files(cfg, key, p):
+    """Every file a product or target writes, relative to the output folder (side files and
+    patterns expanded exactly as the writers expand them)."""
+    out = p.get("output", p.get("path"))
+    files = [out]
+    kind = p.get("type")
+    if kind == "convert" and "{face}" in out:
+        from bake.layouts.cube import FACE_NAMES
+
+        names = ("front", "back") if p["to"] == "paraboloid" else FACE_NAMES
+        files = [out.replace("{face}", f) for f in names]
+    elif kind == "specular" and "{level}" in out:
+        from bake.layouts.cube import FACE_NAMES
+        from bake.products.specular import level_sizes
+
+        n = len(level_sizes(p["size"], p["layout"], p["min_size"])) - p["first_mip"]
+        files = [out.replace("{level}", str(m)) for m in range(n)]
+        if "{face}" in out:
+            files = [f.replace("{face}", face) for f in files for face in FACE_NAMES]
+    elif kind == "irradiance":
+        from bake.products.irradiance import MAP_BASES, parse_bases
+
+        stem = Path(out)
+        files += [str(stem.with_name(f"{stem.stem}.{b}.exr")) for b in parse_bases(p["bases"]) if b in MAP_BASES]
+    return files
+
+
+def check_outputs(cfg):
+    """The output gate for a config: every file it writes (outputs, side files, the manifest and
+    bake-run.json) is inside the output folder, none is written twice, none is an input."""
+    from bake.errors import BakeError
+    from bake.gates import outputs as gate
+    from bake.gates.inputs import files_of
+
+    w = cfg.path
+    out_dir = Path(cfg.output_dir)
+    owner = {}  # normalised relative path -> the key that writes it
+
+    def claim(rel, key):
+        try:
+            norm = gate.confine(rel, out_dir, key)
+        except BakeError as exc:
+            raise ConfigError(w, f"{key}: {exc.what}") from None
+        if norm in owner:
+            raise ConfigError(w, f"{key}: output {rel!r} is also written by {owner[norm]} (expected distinct outputs)")
+        owner[norm] = key
+
+    claim(cfg.manifest, "bake.manifest")
+    claim("bake-run.json", "the run report bake-run.json")
+    for pname, p in cfg.products.items():
+        if "output" in p:
+            for f in planned_files(cfg, f"products.{pname}", p):
+                claim(f, f"products.{pname}.output")
+    for oname, o in cfg.outputs.items():
+        claim(o["path"], f"outputs.{oname}.path")
+    inputs = [(sname, f) for sname, s in cfg.sources.items() for f in files_of(source_path(cfg, s["input"]))]
+    inputs.append(("the config file", cfg.path))
+    for norm, key in owner.items():
+        target = out_dir / norm
+        for sname, f in inputs:
+            if gate.same_file(target, f):
+                what = sname if sname == "the config file" else f"the input of sources.{sname}"
+                raise ConfigError(w, f"{key}: {norm!r} is {what} ({f}) (expected an output that does not overwrite "
+                                     "an input)")
 
 
 def _product_check(where, key, fn):

@@ -581,7 +581,16 @@ def _levels(nodes):
     return [waves[k] for k in sorted(waves)]
 
 
-def run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fail_after=None):
+def run(cfg, *args, **kwargs):
+    """Bake `cfg` (see `_run`) with the output gate's guard on: nothing the run writes may replace
+    a file it read (bake.gates.outputs.guard)."""
+    from bake.gates.outputs import guard
+
+    with guard():
+        return _run(cfg, *args, **kwargs)
+
+
+def _run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fail_after=None):
     """Bake `cfg`: compute the nodes whose keys are not in the cache, copy outputs, write the
     manifest. `fail_after` (tests) raises inside the named node's write to simulate a kill."""
     from concurrent.futures import ThreadPoolExecutor

@@ -4,11 +4,11 @@ import json
 
 import click
 
-from bake.commands._common import input_options
+from bake.commands._common import InputSpec, input_options
 
 
 @click.command(name="info")
-@click.argument("src", metavar="IN")
+@click.argument("src", metavar="IN", type=InputSpec())
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 @input_options
 def command(src, as_json, from_layout, nonfinite, colorspace, working_space):

@@ -268,7 +268,6 @@ def check(cfg: Config):
             named = exc.where and exc.where not in (spec, source_path(cfg, spec))  # a face file, a folder entry
             where = f"{exc.where}: " if named else ("" if spec.startswith("procedural:") else f"{spec} ")
             raise ConfigError(w, f"sources.{sname}.input: {where}{exc.what}") from None
-    outs = {}
     for pname, p in cfg.products.items():
         key = f"products.{pname}"
         if p["type"] in ENV_PRODUCTS and p["source"] not in cfg.sources:
@@ -324,8 +323,10 @@ def check(cfg: Config):
         if p["type"] == "ltc" and not ltc_available():
             raise ConfigError(w, f"{key}: LTC tables are not available in this build (bake/products/ltc.py is missing "
                                  "or has no build()); remove the product or update bake")
-        if "output" in p:
-            outs.setdefault(p["output"], []).append(key)
+        if "output" in p and p.get("format") and Path(p["output"]).suffix.lower() not in (".ktx2", ".dds", ".json", ".h"):
+            from bake.writers.image import pixel_type
+
+            _product_check(w, key, lambda: pixel_type(p["output"], p["format"], option="format"))
     for oname, o in cfg.outputs.items():
         key = f"outputs.{oname}"
         t = get_target(o["target"])
@@ -354,7 +355,6 @@ def check(cfg: Config):
                                      "in the yup frame")
         if Path(o["path"]).suffix.lower() != t.container and not (t.name == "gltf" and o["path"].endswith(".gltf")):
             raise ConfigError(w, f"{key}.path: target {t.name} writes {t.container} (got {o['path']!r})")
-        outs.setdefault(o["path"], []).append(key)
     if not any("output" in p for p in cfg.products.values()) and not cfg.outputs:
         raise ConfigError(w, "no product has an output and there are no [outputs] (expected at least one file to write)")
     check_outputs(cfg)

@@ -476,6 +476,8 @@ def _config_mutations():
     m("size over the schema", lambda d: d["products"]["conv"].update(size=100000), 'out of range')
     m("size over the budget", lambda d: d["products"]["conv"].update(to="cube", size=8192), 'budget')
     m("latlong size odd", lambda d: d["products"]["conv"].update(size=3), 'even size')
+    m("format an .hdr cannot hold", lambda d: d["products"]["conv"].update(output="conv.hdr", format="rgba16f"),
+      "pixel type")
     m("irradiance map over the budget", lambda d: d["products"]["irr"].update(size=4096), 'budget')
     m("reversed roughness", lambda d: (d.pop("products"), d.update(scene={"materials": [
         {"name": "m", "roughness": [1.0, 0.0]}]})), 'not a range')

@@ -128,6 +128,8 @@ def plan(scene, sources, where="config") -> Plan:
     products, outputs, decisions = {}, {}, []
 
     def need(name, kind, reason, settings):
+        if "overrange" in scene and "output" in settings and settings["type"] in ("convert", "specular", "irradiance"):
+            settings = {**settings, "overrange": scene["overrange"]}  # the scene's policy reaches every image
         products[name] = settings
         decisions.append(Decision(name, kind, True, reason, dict(settings)))
 

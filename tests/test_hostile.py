@@ -520,3 +520,27 @@ def test_side_file_that_is_the_input_is_refused(tmp_path):
     line = one_error_line(code, err)
     assert "input" in line, line
     assert _snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("policy", [None, "clamp"])
+def test_scene_overrange_reaches_every_planned_image(tmp_path, policy):
+    """A [scene] config's overrange applies to every planned product that writes an image: by
+    default a sun beyond half-float range is an error naming the file; with clamp every file is
+    finite and within range."""
+    import OpenImageIO as oiio
+
+    lines = ['[bake]', 'output_dir = "out"', '[sources.sky]', 'input = "procedural:sky:sun=1e9,size=256"', '[scene]',
+             'background = true', 'size = 16', 'materials = [{name = "m", roughness = 0.5}]']
+    if policy:
+        lines.insert(-2, f'overrange = "{policy}"')
+    (tmp_path / "scene.toml").write_text("\n".join(lines) + "\n")
+    code, _, err = run_cli("run", tmp_path / "scene.toml", "-q", "--cache-dir", tmp_path / "cache")
+    if policy is None:
+        assert "65504" in one_error_line(code, err)
+        return
+    assert code == 0, err
+    exrs = sorted((tmp_path / "out").glob("*.exr"))
+    assert {p.name for p in exrs} >= {"background.exr", "specular_ggx.exr"}
+    for p in exrs:
+        px = oiio.ImageBuf(str(p)).get_pixels(oiio.FLOAT)
+        assert np.isfinite(px).all() and px.max() <= 65504.0, p

@@ -71,6 +71,26 @@ def temporaries(*roots):
     return sorted(found)
 
 
+def source_digest():
+    """sha256 of bake's own source files: keys (and so manifests) change when they do, so a test
+    comparing with a reference it made earlier says so when they changed under it."""
+    import importlib.util
+
+    import bake
+
+    h = hashlib.sha256()
+    kernels = importlib.util.find_spec("bake.kernels").submodule_search_locations
+    for folder in sorted({Path(bake.__file__).parent, *map(Path, kernels)}):
+        for p in sorted(folder.rglob("*.py")):
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def same_as(got, expect, point, digest):
+    changed = source_digest() != digest
+    assert got == expect, point + (" (bake's sources changed during the test: rerun it)" if changed else "")
+
+
 def snapshot(root, skip=("bake-run.json", "batch-report.json")):
     """relative path -> sha256 of every file under `root` (timing files skipped)."""
     return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
@@ -327,6 +347,7 @@ def test_run_killed_at_random_points_then_rerun_is_identical(tmp_path, env):
     ref_env = {**env, "BAKE_CACHE_DIR": str(ref_cache)}
     ref_cache.mkdir()
     (ref_cache / "warp").symlink_to(Path(env["BAKE_CACHE_DIR"]) / "warp")
+    digest = source_digest()
     t_ref = run_ok(["run", cfg, "--out", ref, "-q"], ref_env)
     expect = snapshot(ref)
     assert {"manifest.json", "specular_ggx.exr", "irradiance.json", "dfg.exr"} <= set(expect)
@@ -352,7 +373,7 @@ def test_run_killed_at_random_points_then_rerun_is_identical(tmp_path, env):
             got = snapshot(out)
             assert all(got.get(r["path"]) == r["sha256"] for r in man["outputs"]), point
         run_ok(["run", cfg, "--out", out, "-q"], e)
-        assert snapshot(out) == expect, point
+        same_as(snapshot(out), expect, point, digest)
         assert not temporaries(out, cache), point
 
 
@@ -373,6 +394,7 @@ def test_batch_killed_at_random_points_then_rerun_is_identical(tmp_path, env):
     for name, text in BATCH_CONFIGS.items():
         paths.append(tmp_path / f"{name}.toml")
         paths[-1].write_text(text)
+    digest = source_digest()
     t_ref = run_ok(["batch", *paths, "--jobs", 2, "--out", tmp_path / "ref", "-q"], env)
     expect = snapshot(tmp_path / "ref")
     assert len(expect) >= 6, expect
@@ -394,7 +416,7 @@ def test_batch_killed_at_random_points_then_rerun_is_identical(tmp_path, env):
         if KILLS[sig_name] == signal.SIGTERM:
             assert not temporaries(out, cache), f"{point}: SIGTERM left temporaries"
         run_ok(args, e)
-        assert snapshot(out) == expect, point
+        same_as(snapshot(out), expect, point, digest)
         assert not temporaries(out, cache), point
 
 
@@ -414,6 +436,7 @@ def _deterministic(report):
 def test_report_killed_then_rerun_is_identical(tmp_path, env):
     """`bake report --size small --json-only`: kill -9, then SIGTERM, at seeded random points into one
     folder, then a rerun; its report equals an uninterrupted one's (timing fields aside)."""
+    digest = source_digest()
     t_ref = run_ok(["report", "--size", "small", "--json-only", tmp_path / "ref"], env, timeout=400)
     expect = _deterministic(json.loads((tmp_path / "ref" / "report.json").read_text()))
     rng = random.Random(SEED + 2)
@@ -431,6 +454,6 @@ def test_report_killed_then_rerun_is_identical(tmp_path, env):
         if (out / "report.json").exists():  # a file present is a whole one
             json.loads((out / "report.json").read_text())
     run_ok(["report", "--size", "small", "--json-only", out], env, timeout=400)
-    assert _deterministic(json.loads((out / "report.json").read_text())) == expect
+    same_as(_deterministic(json.loads((out / "report.json").read_text())), expect, f"seed {SEED + 2} rerun", digest)
     assert sorted(p.name for p in out.iterdir()) == ["report.json"]
     assert not temporaries(out, cache)

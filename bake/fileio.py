@@ -258,6 +258,15 @@ def atomic_path(path, suffix=None):
     temporary file is removed and the exception propagates.
     """
     path = Path(path)
+    ambient = getattr(_current, "files", None)
+    if ambient is not None:  # inside `with atomic_set():` on this thread: renamed with the set
+        tmp = ambient.path(path, suffix)
+        try:
+            yield tmp
+        except BaseException:
+            ambient.forget(path)
+            raise
+        return
     tmp = _new_temp(path, suffix)
     try:
         yield tmp
@@ -265,6 +274,9 @@ def atomic_path(path, suffix=None):
     except BaseException:
         _drop(tmp)
         raise
+
+
+_current = threading.local()  # the atomic_set active on this thread, if any
 
 
 def _write_synced(tmp, data):
@@ -332,6 +344,13 @@ class FileSet:
         for _, tmp in self._temps.values():
             _drop(tmp)
 
+    def forget(self, target):
+        """Drop the temporary of `target` (its writer failed); the set goes on without it."""
+        key = Path(os.path.abspath(Path(target)))
+        entry = self._temps.pop(key, None)
+        if entry is not None:
+            _drop(entry[1])
+
 
 @contextlib.contextmanager
 def atomic_set():
@@ -343,6 +362,10 @@ def atomic_set():
             files.discard_first(out / "manifest.json")         # optional: an index of the set
             files.write_text(out / "manifest.json", text)      # ... renamed last
 
+    Inside the block every `atomic_path` (so every writer: write_image, write_bytes, ...) on this
+    thread joins the set, so a writer of several files is made atomic as a set by wrapping its
+    calls, unchanged; a set opened inside another joins the outer one.
+
     Every temporary is written (and synced, for write_bytes / write_text) inside the block; the
     renames happen when the block ends without an exception. Guarantee: an exception or signal
     inside the block leaves every target as it was and no temporary behind. The renames
@@ -351,9 +374,17 @@ def atomic_set():
     the first rename and renamed in last (so a present index always matches the files beside
     it). A rename that fails removes the temporaries not yet renamed and raises.
     """
+    outer = getattr(_current, "files", None)
+    if outer is not None:  # a set inside a set is part of the outer one
+        yield outer
+        return
     files = FileSet()
+    _current.files = files
     try:
-        yield files
+        try:
+            yield files
+        finally:
+            _current.files = None
         files.commit()
     except BaseException:
         files.abort()

@@ -122,6 +122,7 @@ def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
         texture_format(len(dfg.CHANNELS[kind]), fmt, out)
     check_output_folder(out)
     table, meta = dfg.build(size=size, samples=samples, kind=kind)
-    files = write_table(out, table, meta, name=f"bake_dfg_{kind}", fmt=fmt, overrange=overrange, zstd=zstd,
+    stored = {k: v for k, v in meta.items() if k != "seconds"}  # a timing in a file would make every bake differ
+    files = write_table(out, table, stored, name=f"bake_dfg_{kind}", fmt=fmt, overrange=overrange, zstd=zstd,
                         dds_header=dds_header)
     click.echo(f"dfg {kind} {size}x{size}, {samples} samples: {meta['seconds']:.2f} s -> {', '.join(files)}")

@@ -181,14 +181,13 @@ def command(src, out, basis, window, frame, normal, size, sg_sharpness, fmt, zst
     results, ctx = P.bake(env, names, settings, exact=report)
     t2 = time.perf_counter()
 
-    files = []
+    targets = {}
     for name in maps:
         if ext in TABLE_EXTS:  # beside OUT
-            target, target_ext = str(out_path.with_name(f"{out_path.stem}.{name}.exr")), ".exr"
+            targets[name] = (str(out_path.with_name(f"{out_path.stem}.{name}.exr")), ".exr")
         else:
-            target, target_ext = out, ext
-        files += write_map(target, target_ext, results[name], fmt, overrange, zstd, dds_header)
-        results[name].data["file"] = target
+            targets[name] = (out, ext)
+        results[name].data["file"] = targets[name][0]
     rows = P.report(ctx, results) if report else None
     doc = {
         "input": src,
@@ -201,13 +200,20 @@ def command(src, out, basis, window, frame, normal, size, sg_sharpness, fmt, zst
     }
     if rows is not None:
         doc["report"] = rows
-    if ext == ".json":
-        tables.write_json(out, doc)
-        files.append(out)
-    elif ext == ".h":
-        arrays, notes = header_arrays(doc)
-        tables.write_c_header(out, HEADER_NAME, arrays, header_conventions(doc, notes))
-        files.append(out)
+    from bake.fileio import atomic_set
+
+    files = []
+    with atomic_set():  # the maps and the table that names them are renamed into place together, or none is
+        for name in maps:
+            target, target_ext = targets[name]
+            files += write_map(target, target_ext, results[name], fmt, overrange, zstd, dds_header)
+        if ext == ".json":
+            tables.write_json(out, doc)
+            files.append(out)
+        elif ext == ".h":
+            arrays, notes = header_arrays(doc)
+            tables.write_c_header(out, HEADER_NAME, arrays, header_conventions(doc, notes))
+            files.append(out)
     t3 = time.perf_counter()
     summary = {"input": src, "bases": names, "files": files,
                "seconds": {"read": round(t1 - t0, 4), "bake": round(t2 - t1, 4), "write": round(t3 - t2, 4)}}

@@ -55,16 +55,19 @@ def write_tables(out, ltc1, ltc2, meta, fmt="rgba32f", overrange="error"):
         tables_ = [fit_pixels(out, t, dtype=dtype, overrange=overrange) for t in (ltc1, ltc2)]
     else:
         tables_ = [fit_range(t, get_format(fmt, out), overrange=overrange, where=out) for t in (ltc1, ltc2)]
+    from bake.fileio import atomic_set
+
     files = []
-    for name, table in zip(("1", "2"), tables_):
-        path = out.replace("{table}", name)
-        if ext == ".exr":
-            write_image(path, table, dtype=dtype, overrange=overrange,
-                        attrs={"bake:conventions": conventions, "bake:table": f"ltc_{name}"})
-        else:
-            write_texture(path, [table], kind="2d", fmt=fmt, overrange=overrange,
-                          metadata={"bake.ltc": f"ltc_{name}", "bake.conventions": conventions})
-        files.append(path)
+    with atomic_set():  # both tables are renamed into place together, or neither is
+        for name, table in zip(("1", "2"), tables_):
+            path = out.replace("{table}", name)
+            if ext == ".exr":
+                write_image(path, table, dtype=dtype, overrange=overrange,
+                            attrs={"bake:conventions": conventions, "bake:table": f"ltc_{name}"})
+            else:
+                write_texture(path, [table], kind="2d", fmt=fmt, overrange=overrange,
+                              metadata={"bake.ltc": f"ltc_{name}", "bake.conventions": conventions})
+            files.append(path)
     return files
 
 
@@ -77,5 +80,6 @@ def write_tables(out, ltc1, ltc2, meta, fmt="rgba32f", overrange="error"):
 def command(out, size, fmt, overrange):
     """Fit the GGX LTC tables (ltc_1 = normalised Minv, ltc_2 = magnitude, Fresnel, 0, sphere)."""
     ltc1, ltc2, meta, _ = ltc.build(size=size)
-    files = write_tables(out, ltc1, ltc2, meta, fmt=fmt, overrange=overrange)
+    stored = {k: v for k, v in meta.items() if k not in ("seconds", "fit_seconds")}  # files stay bit-identical
+    files = write_tables(out, ltc1, ltc2, stored, fmt=fmt, overrange=overrange)
     click.echo(f"ltc {size}x{size}: fit {meta['fit_seconds']:.2f} s, total {meta['seconds']:.2f} s -> {', '.join(files)}")

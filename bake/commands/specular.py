@@ -182,10 +182,13 @@ def write_chain(out, chain, packing=None, exposure=0.0, *, plan=None, env=None, 
         # Every level is checked before the first file is written: the set never stops half done.
         dtype = pixel_type(out, plan.fmt)
         levels = [replace(lv, data=fit_pixels(out, lv.data, dtype=dtype, overrange=overrange)) for lv in chain.levels]
+        from bake.fileio import atomic_set
+
         files = []
-        for lev, level_env in enumerate(levels):
-            files += write_envmap(out.replace("{level}", str(lev)), level_env, packing=packing, exposure=exposure,
-                                  fmt=plan.fmt, overrange=overrange)
+        with atomic_set():  # every level (and face) file is renamed into place together, or none is
+            for lev, level_env in enumerate(levels):
+                files += write_envmap(out.replace("{level}", str(lev)), level_env, packing=packing, exposure=exposure,
+                                      fmt=plan.fmt, overrange=overrange)
         return files
     if plan.kind == "exr":
         _write_multipart(out, chain, packing or "hcross", plan.fmt, overrange)

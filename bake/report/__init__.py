@@ -183,15 +183,18 @@ def write(out_dir, report, figures, json_only=False):
     from bake.fileio import write_bytes, write_text
     from bake.report.markdown import render
 
+    from bake.fileio import atomic_set
+
     out = Path(out_dir)
     files = [out / "report.json"]
-    write_text(files[0], json.dumps(report, indent=1, sort_keys=False) + "\n")
-    if not json_only:
-        for name, data in figures.items():
-            write_bytes(out / name, data)
-            files.append(out / name)
-        write_text(out / "report.md", render(report))
-        files.append(out / "report.md")
+    with atomic_set():  # the report's files are renamed into place together, or none is
+        write_text(files[0], json.dumps(report, indent=1, sort_keys=False) + "\n")
+        if not json_only:
+            for name, data in figures.items():
+                write_bytes(out / name, data)
+                files.append(out / name)
+            write_text(out / "report.md", render(report))
+            files.append(out / "report.md")
     return [str(f) for f in files]
 
 

@@ -54,7 +54,10 @@ def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, ove
 def _per_face(pattern, faces, names, attrs, opts):
     if "{face}" not in pattern:
         raise BakeError(pattern, "one file per face needs {face} in the output path (e.g. sky_{face}.exr)")
+    from bake.fileio import atomic_set
+
     paths = [pattern.replace("{face}", n) for n in names]
-    for p, face in zip(paths, faces):
-        write_image(p, face, attrs=dict(attrs, **{"bake:face": Path(p).stem}), **opts)
+    with atomic_set():  # the faces are renamed into place together, or none is
+        for p, face in zip(paths, faces):
+            write_image(p, face, attrs=dict(attrs, **{"bake:face": Path(p).stem}), **opts)
     return paths

@@ -24,13 +24,12 @@ References:
   OpenEXR "Technical Introduction", section "Tiles and multi-resolution (mip-map) levels".
 """
 
-import contextlib
 from pathlib import Path
 
 import numpy as np
 
 from bake.errors import BakeError, FormatError
-from bake.fileio import atomic_path
+from bake.fileio import atomic_path, atomic_set
 from bake.writers.packing import apply_range_policy, check_levels, fit_channels, get_format
 
 EXR_FORMATS = {"rgba16f": "HALF", "rgba32f": "FLOAT", "rg16f": "HALF", "rg32f": "FLOAT"}
@@ -156,10 +155,9 @@ def write_exr(path, levels, *, kind="cube", fmt="rgba16f", envmap=None, mips="ti
 
     targets = [path.with_name(f"{path.stem}.mip{m}{path.suffix}") for m in range(len(images))]
     try:
-        with contextlib.ExitStack() as stack:  # every temp file is renamed only if all succeed
+        with atomic_set() as files:  # every level is renamed into place only if all were written
             for target, img in zip(targets, images):
-                tmp = stack.enter_context(atomic_path(target))
-                write_one(tmp, [img], tiled=False)
+                write_one(files.path(target), [img], tiled=False)
     except OSError as exc:
         raise BakeError(path, f"cannot write: {exc.strerror or exc} (no partial file was left)") from exc
     return targets

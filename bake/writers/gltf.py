@@ -26,7 +26,6 @@ RGBD (Babylon.js helperFunctions `toRGBD` / `fromRGBD`, rgbdMaxRange = 255, gamm
     decoded = stored.rgb^2.2 / D        -> largest storable value 255
 """
 
-import contextlib
 import json
 import math
 import struct
@@ -37,7 +36,7 @@ import numpy as np
 
 from bake import __version__
 from bake.errors import BakeError, FormatError
-from bake.fileio import atomic_path
+from bake.fileio import atomic_set
 from bake.writers.packing import TexelFormat, apply_range_policy, check_levels
 
 EXTENSION = "EXT_lights_image_based"
@@ -171,10 +170,9 @@ def write_gltf_ibl(path, specular_levels, irradiance_sh, *, intensity=1.0, rotat
         files[path] = (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(js), b"JSON") + js
                        + struct.pack("<I4s", len(blob), b"BIN\0") + bytes(blob))
     try:
-        with contextlib.ExitStack() as stack:  # all files are renamed into place only if all succeed
+        with atomic_set() as fileset:  # all files are renamed into place only if all were written
             for target, data in files.items():
-                tmp = stack.enter_context(atomic_path(target))
-                tmp.write_bytes(data)
+                fileset.write_bytes(target, data)
     except OSError as exc:
         raise BakeError(path, f"cannot write: {exc.strerror or exc} (no partial file was left)") from exc
     return list(files)

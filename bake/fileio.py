@@ -24,7 +24,7 @@ bake versions (`.<stem>.<8 random>.part<ext>`) once they are STALE_SECONDS old. 
 temporaries are never touched, so concurrent runs into one folder are safe.
 
 A temporary is registered from before it exists until it is renamed or removed; `remove_live()`
-removes whatever a signal left registered (bake/cli.py calls it when SIGTERM / SIGHUP / Ctrl-C
+removes whatever a signal left registered (bake/cli/__init__.py calls it when SIGTERM / SIGHUP / Ctrl-C
 unwinds a command).
 """
 

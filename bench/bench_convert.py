@@ -123,7 +123,7 @@ def breakdown(env, size=512, runs=5):
     the chain, and the rest of `resample` (refinement of hot texels, numpy glue), as ns per
     output texel."""
     from bake import resample as rs
-    from bake.chain import build_chain
+    from bake.resample.chain import build_chain
 
     saved = os.environ.get("BAKE_THREADS")
     os.environ["BAKE_THREADS"] = "1"
@@ -153,7 +153,7 @@ def main():
     import py360convert
     from py360convert.utils import CubeFaceSampler, EquirecSampler
 
-    from bake import plan_store
+    from bake.resample import store as plan_store
     from bake.resample import clear_plans
 
     print("building the analytic source and references ...", flush=True)

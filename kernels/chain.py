@@ -1,7 +1,7 @@
 """A source mip chain in any layout, and seam-continuous filtered lookups into it.
 
 Every level of every face is stored with a border of `pad` texels on each side, filled with
-the radiance that lies across the seam (bake/chain.py), so a bilinear tap never needs to know
+the radiance that lies across the seam (bake/resample/chain.py), so a bilinear tap never needs to know
 about faces, wrap-around or poles: it only clamps into the padded rectangle.
 
 Flat index of texel (x, y) of face f at level l, x in [-pad, w + pad):
@@ -60,7 +60,7 @@ def chain_trilinear(ch: Chain, face: int, u: float, v: float, lod: float):
 
 
 # ---------------------------------------------------------------------------- building a chain
-# Used by bake/chain.py: level 0 is copied into its padded rectangle, then each level is reduced
+# Used by bake/resample/chain.py: level 0 is copied into its padded rectangle, then each level is reduced
 # from the one above it, then (kernels/resample.py make_fill) every level's border is filled.
 # Each kernel writes each output texel from one thread only, so any thread count gives the same
 # bits. `weight` holds each stored texel's solid angle (0 on borders and outside disks).
@@ -69,7 +69,7 @@ def chain_trilinear(ch: Chain, face: int, u: float, v: float, lod: float):
 @wp.kernel(module="unique")
 def chain_reduce(
     data: wp.array(dtype=wp.vec3),
-    weight: wp.array(dtype=float),  # every stored texel's solid angle (bake.chain.level_weights)
+    weight: wp.array(dtype=float),  # every stored texel's solid angle (bake.resample.chain.level_weights)
     base: int,  # level l: offset, width, height
     w: int,
     h: int,

@@ -1,7 +1,7 @@
 """Brute-force shading of preview spheres: the full BRDF under the actual view, per pixel.
 
 One kernel per environment layout (specialised by closure, like kernels/resample.py). Per pixel
-with normal n and view v = +Z (bake/preview.py's orthographic camera):
+with normal n and view v = +Z (bake/analysis/preview.py's orthographic camera):
 
     I = int L(l) [ D G2 F / (4 n.v n.l) + albedo / pi ] (n.l) dl
 

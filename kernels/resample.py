@@ -3,7 +3,7 @@
 Each destination texel is filtered over its footprint, the image of its square in the source.
 The work is split in two: a plan (`plan`: which taps each texel reads) that depends on the
 two layouts' shapes only, and `apply`, which reads the chain through the plan. Conversions
-between the same shapes build the plan once (bake/resample.py keeps it in memory and on disk).
+between the same shapes build the plan once (bake/resample/__init__.py keeps it in memory and on disk).
 
 Fast path (nearly every texel). The plan maps the destination's texel-corner grid to source
 coordinates, a corner row at a time into two scratch rows per band of destination rows (one
@@ -44,7 +44,7 @@ beta = sqrt(1 - 3 omega_src / omega_dst)). With the full box and a spacing of ha
 tent weights the sub-samples give each source texel sum to nearly the same for every texel, so
 the conversion keeps the sphere's integral: texels that carry a large share of the sphere's
 power (a sun), and the ring of texels whose reads reach the same source texels, are computed
-again this way at a higher density (bake/resample.py), so the sun's power is summed by tiling
+again this way at a higher density (bake/resample/__init__.py), so the sun's power is summed by tiling
 box filters only (the mean radiance changes by < 0.1%) while everything else keeps the sharper
 variance-matched filter.
 
@@ -72,7 +72,7 @@ TAP_DENSITY = wp.constant(1.0)
 # (8 bits each, so at most CODE_MAX_TAPS; a footprint that needs more goes the exact path),
 # level l0 (5 bits) and whether level l0 + 1 is blended in (1 bit).
 CODE_MAX_TAPS = wp.constant(255)
-# pack_code(face, 1, 1, 0, 0) without its face: the code of every one-tap texel (bake/resample.py
+# pack_code(face, 1, 1, 0, 0) without its face: the code of every one-tap texel (bake/resample/__init__.py
 # tells those from the others on the host by it).
 ONE_TAP = (1 << 3) | (1 << 11)
 
@@ -115,7 +115,7 @@ def make_resample(src: str, dst: str):
     not describe a small parallelogram inside one source face; `apply` reads the chain through
     those taps, or maps each sub-sample exactly (`exact`, also used for the hot-texel
     refinement). The plan depends on the two layouts' shapes only, so it serves every
-    conversion between the same shapes (bake/resample.py keeps it). `ring` finds the texels
+    conversion between the same shapes (bake/resample/__init__.py keeps it). `ring` finds the texels
     around hot ones for the refinement.
     """
 
@@ -542,7 +542,7 @@ def make_fill(layout: str):
         @wp.kernel(module="unique")
         def fill(
             data: wp.array(dtype=wp.vec3),
-            weight: wp.array(dtype=float),  # texel solid angles (bake.chain.level_weights): > 0 where valid
+            weight: wp.array(dtype=float),  # texel solid angles (bake.resample.chain.level_weights): > 0 where valid
             base: int,
             faces: int,
             w: int,

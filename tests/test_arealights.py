@@ -1,4 +1,4 @@
-"""Area-light approximations and their brute-force ground truth (bake.arealights) against the float64
+"""Area-light approximations and their brute-force ground truth (bake.analysis.arealights) against the float64
 twins of tests/reference/arealights_ref.py, the closed forms, and the limits where the maths says
 each approximation is exact (or how it fails)."""
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from bake import arealights as A
+from bake.analysis import arealights as A
 from tests.reference import arealights_ref as ref
 from tests.reference import ltc_ref
 from tests.reference.brdf_ref import dfg_reference, ggx_brdf_cos

@@ -1,7 +1,7 @@
 """Cache integrity: whatever a cache serves is verified; a damaged entry is computed again.
 
-For each cache -- product entries (bake/graph.py Cache), procedural renderings
-(bake/procedural.py), resampling plans (bake/plan_store.py) and warp's kernel cache
+For each cache -- product entries (bake/pipeline/graph.py Cache), procedural renderings
+(bake/ingest/procedural.py), resampling plans (bake/resample/store.py) and warp's kernel cache
 (bake/runtime.py) -- each kind of damage (truncated, a flipped byte, hand-edited metadata, a
 foreign file in an entry's place, an emptied file) is applied to a copy of a clean cache, and
 the next run must exit 0 with no traceback and give outputs byte-identical to a clean run.
@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bake import cli, plan_store, procedural, runtime
+from bake import cli, runtime
+from bake.resample import store as plan_store
+from bake.ingest import procedural
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -166,7 +168,7 @@ def test_damaged_product_entry_is_recomputed(target, damage, clean_products, tmp
     assert code == 0 and "Traceback" not in err and "error" not in err, err
     assert _files(tmp_path / "again") == reference
     assert list((cache / "tmp").glob("damaged-*")), "the damaged entry is moved aside"
-    from bake.graph import Cache
+    from bake.pipeline.graph import Cache
 
     c = Cache(cache)
     assert c.get(entry.name) is not None and c.info(entry.name)["key"] == entry.name  # rebuilt, intact
@@ -175,7 +177,7 @@ def test_damaged_product_entry_is_recomputed(target, damage, clean_products, tmp
 def test_info_serves_what_was_verified(private_cache, tmp_path):
     """info() never reads info.json again: a change after get() is not served (the next get()
     finds it and recomputes)."""
-    from bake.graph import Cache
+    from bake.pipeline.graph import Cache
 
     c = Cache(tmp_path / "p")
 

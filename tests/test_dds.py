@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from bake.commands.pattern import pattern_levels
+from bake.cli.commands.pattern import pattern_levels
 from bake.errors import FormatError
 from bake.writers.dds import dds_bytes, write_dds
 from bake.writers.texture import write_texture

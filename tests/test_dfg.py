@@ -108,7 +108,7 @@ def test_cli_writes_every_format(tmp_path):
     import OpenImageIO as oiio
     from click.testing import CliRunner
 
-    from bake.commands.dfg import command
+    from bake.cli.commands.dfg import command
 
     runner = CliRunner()
     for name, kind in [("t.exr", "all"), ("t.png", "single"), ("t.json", "multiscatter"), ("t.h", "cloth")]:
@@ -122,7 +122,7 @@ def test_cli_writes_every_format(tmp_path):
 
 
 def test_png_refuses_values_above_one(tmp_path):
-    from bake.commands.dfg import write_table
+    from bake.cli.commands.dfg import write_table
     from bake.errors import FormatError
 
     table = np.full((4, 4, 1), 1.5, np.float32)

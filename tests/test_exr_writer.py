@@ -5,7 +5,7 @@ re-implemented here."""
 import numpy as np
 import pytest
 
-from bake.commands.pattern import pattern_levels
+from bake.cli.commands.pattern import pattern_levels
 from bake.errors import FormatError
 from bake.writers.exr import exr_strip_to_cube, write_exr
 from bake.writers.texture import write_texture

@@ -253,8 +253,8 @@ def test_atomic_set_failure_leaves_old_files_and_no_temporary(tmp_path):
 def test_a_failed_output_set_keeps_the_old_outputs_and_manifest(tmp_path, monkeypatch):
     """graph.materialize writes outputs + manifest as one set: a failure on the last copy leaves
     every old output and the old manifest in place, and no temporary."""
-    from bake import config as C
-    from bake import graph
+    from bake.pipeline import config as C
+    from bake.pipeline import graph
 
     cfg = small_default(tmp_path)
     out = tmp_path / "out"

@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from bake.commands.pattern import pattern_levels
+from bake.cli.commands.pattern import pattern_levels
 from bake.errors import FormatError
 from bake.writers.gltf import (EXTENSION, RGBD_MAX, radiance_sh_to_irradiance, rgbd_decode, rgbd_encode,
                                write_gltf_ibl)

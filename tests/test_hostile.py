@@ -365,17 +365,17 @@ def test_usage_errors_are_one_line_with_status_2(tmp_path, argv):
 
 def test_every_command_argument_goes_through_the_gates():
     """Every IN-like argument of every command is an InputSpec and every OUT an OutputPath, so a
-    new command cannot skip the gates (the list of commands is derived from bake/commands)."""
+    new command cannot skip the gates (the list of commands is derived from bake/cli/commands)."""
     import importlib
 
     import click
 
     from bake.cli import _discover
-    from bake.commands._common import InputSpec, OutputPath
+    from bake.cli.commands._common import InputSpec, OutputPath
 
     names = {"src": InputSpec, "out": OutputPath}
     for name, module in _discover().items():
-        cmd = importlib.import_module(f"bake.commands.{module}").command
+        cmd = importlib.import_module(f"bake.cli.commands.{module}").command
         for p in cmd.params:
             if isinstance(p, click.Argument) and p.name in names:
                 assert isinstance(p.type, names[p.name]), (name, p.name, p.type)

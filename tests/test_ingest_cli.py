@@ -278,7 +278,7 @@ def test_procedural_renderings_are_cached_and_revalidated(tmp_path, monkeypatch)
     """A rendering is kept under $BAKE_CACHE_DIR/procedural and served bit-identical; another spec
     misses; a damaged entry is rendered again; BAKE_PROCEDURAL_CACHE=0 keeps nothing; a bad spec
     is never kept (so its error repeats)."""
-    from bake import procedural
+    from bake.ingest import procedural
 
     monkeypatch.setenv("BAKE_CACHE_DIR", str(tmp_path))
     folder = tmp_path / "procedural"

@@ -252,7 +252,7 @@ def test_single_pixel_oracle():
 def test_cli(tmp_path):
     from click.testing import CliRunner
 
-    from bake.commands.irradiance import command
+    from bake.cli.commands.irradiance import command
     from bake.writers.image import write_image
 
     src = tmp_path / "env.exr"

@@ -12,7 +12,7 @@ import struct
 import numpy as np
 import pytest
 
-from bake.commands.pattern import pattern_levels
+from bake.cli.commands.pattern import pattern_levels
 from bake.errors import BakeError, FormatError
 from bake.writers.ktx2 import IDENTIFIER, ktx2_bytes, write_ktx2
 from bake.writers.texture import write_texture

@@ -202,7 +202,7 @@ def _patch_ltc(monkeypatch, value):
 
 
 def _patch_pattern(monkeypatch, value):
-    from bake.commands import pattern
+    from bake.cli.commands import pattern
 
     real = pattern.pattern_levels
     monkeypatch.setattr(pattern, "pattern_levels", lambda size, channels=4: [np.full_like(lv, value) for lv in real(size, channels)])
@@ -389,7 +389,8 @@ def _config(tmp_path, **product):
 
 @pytest.mark.parametrize("product,ok", [({}, False), ({"overrange": "clamp"}, True), ({"format": "rgba32f"}, True)])
 def test_config_product_overrange_reaches_the_writer(monkeypatch, tmp_path, cache, product, ok):
-    from bake import config, graph
+    from bake.pipeline import config
+    from bake.pipeline import graph
     from bake.errors import BakeError
 
     _patch_env(monkeypatch, 1e6)

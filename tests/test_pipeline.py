@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from bake import config as C
-from bake import graph, planner
+from bake.pipeline import config as C
+from bake.pipeline import graph
+from bake.pipeline import planner
 from bake.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -185,7 +186,7 @@ def test_bad_toml_and_cli_exit_status(tmp_path):
 
 def test_schema_command_is_the_file():
     out = subprocess.run([*BAKE, "schema"], capture_output=True, text=True, check=True)
-    assert json.loads(out.stdout) == json.loads((ROOT / "bake" / "schema" / "config.schema.json").read_text())
+    assert json.loads(out.stdout) == json.loads((ROOT / "bake" / "pipeline" / "schema" / "config.schema.json").read_text())
 
 
 def test_preset_configs_validate():
@@ -423,7 +424,7 @@ def test_ktx2_target_without_irradiance_carries_the_sources_sh(tmp_path):
     `bake specular OUT.ktx2` would write it."""
     import numpy as np
 
-    from bake import procedural
+    from bake.ingest import procedural
     from bake.products.specular import SH_FRAME
     from bake.products.irradiance import sh_project
     from bake.writers.targets import get_target

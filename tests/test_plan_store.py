@@ -1,4 +1,4 @@
-"""Shape-only tables kept on disk (bake/plan_store.py: resampling plans, texel solid angles,
+"""Shape-only tables kept on disk (bake/resample/store.py: resampling plans, texel solid angles,
 chain level weights): what is read back gives the same bits as what is computed afresh; a
 damaged, truncated or foreign file is never used; the folder stays within its budget;
 BAKE_PLAN_CACHE=0 writes nothing."""
@@ -6,7 +6,8 @@ BAKE_PLAN_CACHE=0 writes nothing."""
 import numpy as np
 import pytest
 
-from bake import plan_store, runtime
+from bake import runtime
+from bake.resample import store as plan_store
 from bake.envmap import EnvMap
 from bake.resample import clear_plans, resample
 

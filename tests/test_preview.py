@@ -1,4 +1,4 @@
-"""bake preview: split sum beside brute force (bake/preview.py, kernels/preview.py).
+"""bake preview: split sum beside brute force (bake/analysis/preview.py, kernels/preview.py).
 
 Twins: tests/reference/preview_ref.py (float64, no warp): the kernel's estimator with the same
 sample points, and an exact texel-sum quadrature of the integral. DFG values: the float64
@@ -13,7 +13,8 @@ import sys
 import numpy as np
 import pytest
 
-from bake import ingest, preview
+from bake import ingest
+from bake.analysis import preview
 from bake.envmap import EnvMap
 from reference import brdf_ref, preview_ref
 

@@ -2,7 +2,7 @@
 `error:` line (exit status 1) before anything is rendered; valid specs render the same bits as
 before the range checks existed; a rendering never holds a non-finite or negative texel.
 
-The cases are generated from bake.procedural.PARAMS, so a parameter added there is covered here
+The cases are generated from bake.ingest.procedural.PARAMS, so a parameter added there is covered here
 without listing it again.
 """
 
@@ -11,7 +11,8 @@ import hashlib
 import numpy as np
 import pytest
 
-from bake import cli, procedural
+from bake import cli
+from bake.ingest import procedural
 from bake.errors import InputError, NonFiniteError
 
 # Bad values by what a parameter is (each must be refused with the parameter's name).
@@ -137,7 +138,7 @@ def test_parse_spec_fills_defaults_and_gives_the_size():
     assert set(p) == {"dir", "radius", "intensity"} and p["dir"].tolist() == [0.0, 1.0, 0.0]
 
 
-# sha256 (first 16 hex digits) of the float32 renderings made by bake/procedural.py before the
+# sha256 (first 16 hex digits) of the float32 renderings made by bake/ingest/procedural.py before the
 # range checks were added (commit 75ff8b0, this machine's numpy): the checks change no bit.
 PINNED = {
     ("procedural:sky", 32): "255deeb6d423e787",

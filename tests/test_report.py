@@ -176,7 +176,7 @@ def test_ltc_error_falls_with_size(run):
 
 
 def test_presets_quote_the_sweep(run):
-    from bake import config
+    from bake.pipeline import config
     from bake.products import specular
 
     _, rep, _ = run
@@ -218,7 +218,7 @@ def test_area_lights_and_preview_sections_are_real(run):
 def test_numbers_other_than_times_are_deterministic_and_thread_independent(run, monkeypatch):
     """The same sweeps again in this process with one thread: every error is bit-identical."""
     from bake import ingest
-    from bake.report import dfg, irradiance, specular
+    from bake.analysis.report import dfg, irradiance, specular
 
     _, rep, _ = run
     monkeypatch.setenv("BAKE_THREADS", "1")
@@ -233,7 +233,7 @@ def test_numbers_other_than_times_are_deterministic_and_thread_independent(run, 
 
 
 def test_pareto_marks_exactly_the_undominated():
-    from bake.report.common import pareto
+    from bake.analysis.report.common import pareto
 
     rng = np.random.default_rng(3)
     pts = [{"error": {"value": float(e)}, "seconds": float(t)} for e, t in rng.uniform(0.01, 1, (60, 2))]
@@ -247,7 +247,7 @@ def test_pareto_marks_exactly_the_undominated():
 
 
 def test_bilinear_read_reproduces_nodes_and_linear_functions():
-    from bake.report.dfg import bilinear
+    from bake.analysis.report.dfg import bilinear
 
     n = 8
     c = (np.arange(n) + 0.5) / n
@@ -262,7 +262,7 @@ def test_bilinear_read_reproduces_nodes_and_linear_functions():
 def test_polygon_brute_force_against_monte_carlo():
     """The report's brute-force GGX polygon integral against an independent seeded Monte Carlo
     estimate (cosine-weighted directions, a ray-plane inside test): within 5 standard errors."""
-    from bake.report import polygon
+    from bake.analysis.report import polygon
 
     rng = np.random.default_rng(11)
     for nov, r in ((0.8, 0.4), (0.35, 0.7)):
@@ -312,7 +312,7 @@ def test_cli_prints_the_presets(run):
 
 def test_json_only_writes_the_json_alone(run, tmp_path):
     """`--json-only` goes through report.write(json_only=True): report.json and nothing else."""
-    from bake import report
+    from bake.analysis import report
 
     _, rep, _ = run
     files = report.write(tmp_path, rep, {"x.png": b"not written"}, json_only=True)

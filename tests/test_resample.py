@@ -6,9 +6,10 @@ import os
 import numpy as np
 import pytest
 
-from bake import ingest, procedural
+from bake import ingest
+from bake.ingest import procedural
 from bake.envmap import EnvMap
-from bake.chain import build_chain
+from bake.resample.chain import build_chain
 from bake.resample import clear_plans, directions, lookup, resample
 from tests.conftest import shared
 from tests.reference import layouts_ref as ref
@@ -309,7 +310,7 @@ def test_fast_mapping_variants_match_twins():
 def test_chain_levels_match_twin(to):
     """Every level of the chain built by the warp kernels equals the float64 twin of the
     solid-angle-weighted 2x2 means (float32 storage: 1e-6 relative), and keeps the integral."""
-    from bake.chain import build_chain
+    from bake.resample.chain import build_chain
 
     env = smooth_env(h=64, w=128) if to == "latlong" else resample(smooth_env(h=64, w=128), to, 36 if to == "cube" else 72)
     ch = build_chain(env)

@@ -91,7 +91,7 @@ def test_level_face_taps_match_chain_bilinear(layout):
     # texels with the same weights as kernels/chain.py's chain_bilinear, at every level and face,
     # including lookups at u, v = 0 and 1 (the padded borders)
     from bake import runtime
-    from bake.chain import build_chain
+    from bake.resample.chain import build_chain
     from bake.kernels.chain import Chain, chain_bilinear
     from bake.kernels.prefilter import chain_bilinear_lf
 
@@ -316,7 +316,7 @@ def test_bit_identical_for_any_thread_count(monkeypatch):
 def test_cli_writes_levels(tmp_path):
     from click.testing import CliRunner
 
-    from bake.commands.specular import command
+    from bake.cli.commands.specular import command
 
     runner = CliRunner()
     res = runner.invoke(command, ["procedural:uniform", str(tmp_path / "spec_{level}.exr"), "--size", "8", "--quality", "draft"])

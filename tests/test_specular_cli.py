@@ -1,5 +1,5 @@
 """The CLI start-up paths the specular speed work changed: `bake --help` reads each command's
-one-line help from its source (bake/cli.py) instead of importing every command module, and
+one-line help from its source (bake/cli/__init__.py) instead of importing every command module, and
 `bake specular` overlaps warp's import with the read (bake.runtime.preload)."""
 
 import importlib
@@ -19,7 +19,7 @@ def test_help_lists_every_command_as_click_would():
     listed = res.output.split("Commands:\n", 1)[1]
     limit = 80 - 6 - max(len(n) for n in mods)  # click's formatter: width 80 in CliRunner
     for name, module in sorted(mods.items()):
-        real = importlib.import_module(f"bake.commands.{module}").command
+        real = importlib.import_module(f"bake.cli.commands.{module}").command
         assert isinstance(real, click.Command)
         line = next((ln for ln in listed.splitlines() if ln.split()[:1] == [name]), None)
         assert line is not None, f"{name} missing from bake --help"
@@ -30,7 +30,7 @@ def test_help_imports_no_command_module():
     # a fresh interpreter: `bake --help` must not import numpy, warp or any command module
     code = ("import sys; from bake import cli\n"
             "try:\n    cli.main(['--help'])\nexcept SystemExit:\n    pass\n"
-            "bad = [m for m in sys.modules if m.startswith('bake.commands.') or m in ('numpy', 'warp')]\n"
+            "bad = [m for m in sys.modules if m.startswith('bake.cli.commands.') or m in ('numpy', 'warp')]\n"
             "print('IMPORTED', bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "IMPORTED []" in out, out

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bake.commands.pattern import pattern_levels
+from bake.cli.commands.pattern import pattern_levels
 from bake.writers.packing import FORMATS
 from bake.writers.targets import write_for_target
 from bake.writers.texture import write_texture

@@ -15,7 +15,7 @@
   replace any file this process has read as an input, so a side file that no validation
   foresaw cannot overwrite an input either.
 
-The click parameter types in `bake.commands._common` (`InputSpec`, `OutputPath`) put every
+The click parameter types in `bake.cli.commands._common` (`InputSpec`, `OutputPath`) put every
 command through both; `tests/test_hostile.py` checks that every command's IN and OUT arguments
 use them.
 """

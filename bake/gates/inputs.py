@@ -1,6 +1,6 @@
 """The input gate: what may be read, checked before it is opened.
 
-`check(spec)` accepts a procedural spec (validated by `bake.procedural.parse_spec` without
+`check(spec)` accepts a procedural spec (validated by `bake.ingest.procedural.parse_spec` without
 rendering), a regular file, a folder (of faces) or a path with `{face}`; anything else that
 exists -- a named pipe, a character or block device, a socket -- is refused, since opening it
 would block forever or read without end. Symbolic links are followed (`os.stat`), so a link to
@@ -47,7 +47,7 @@ def check(spec, where=None, size=None):
     spec = str(spec)
     where = where or spec
     if spec.startswith("procedural:"):
-        from bake import procedural
+        from bake.ingest import procedural
         from bake.gates import budget
 
         parse = getattr(procedural, "parse_spec", None)

@@ -4,7 +4,7 @@ Pipeline (what `prefilter` does):
 
   1. working source: the input in the output layout, at the output size or up to twice it when
      the input has that much detail (a mip-0 sized copy would blur the narrow lobes of mip 1);
-  2. its padded, solid-angle-weighted, seam-continuous mip chain (bake/chain.py);
+  2. its padded, solid-angle-weighted, seam-continuous mip chain (bake/resample/chain.py);
   3. per output level l: perceptual roughness r_l from the selected mip <-> roughness mapping,
      alpha_l = roughness_to_alpha(r_l) (bake/brdf.py, alpha = r^2), then
        GGX mip 0        the mirror: the working source resampled to the output size;
@@ -383,7 +383,7 @@ def prefilter(
         budget.check_layout_size(layout, size, "--size", f"a {layout} specular chain of size {size}",
                                  per_texel=budget.PER_SPECULAR_TEXEL)
     wp = runtime.warp()
-    from bake.chain import build_chain
+    from bake.resample.chain import build_chain
     from bake.kernels.prefilter import make_exact, make_filtered
     from bake.resample import resample
 

@@ -1,4 +1,4 @@
-"""Float64 numpy twins for bake.arealights, written from the integrals (no warp, no bake import).
+"""Float64 numpy twins for bake.analysis.arealights, written from the integrals (no warp, no bake import).
 
 Each is a different numerical method from the module under test:
 

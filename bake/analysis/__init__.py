@@ -1,0 +1,1 @@
+"""What accuracy costs: the report, the area-light study, the preview and the table reader they share."""

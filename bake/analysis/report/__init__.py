@@ -1,0 +1,204 @@
+"""`bake report`: what accuracy costs in time, measured on this machine.
+
+For each product the quality knobs are swept and every setting's error against an exact (or a
+much more accurate) reference and its time are measured:
+
+  specular    samples per texel, source resolution, plain importance sampling  (report/specular.py)
+  irradiance  SH order x window, ambient cube, sky/ground, AHD, HL2, H-basis, SG, exact maps
+                                                                              (report/irradiance.py)
+  dfg         table size x quadrature budget, node and bilinear-read errors    (report/dfg.py)
+  ltc         table size, LTC-shaded square lights vs brute force              (report/ltc.py)
+  area lights the approximations of bake.analysis.arealights, when that module is present
+
+`run()` computes everything first and writes nothing until it has all of it (no partial output);
+`write()` then writes report.json (every number), report.md and the PNG figures. Numbers other
+than times are deterministic: every sweep uses fixed sample patterns, quadratures and seeds.
+"""
+
+import datetime
+import json
+import os
+import platform
+import sys
+
+from bake.errors import ConfigError
+from bake.analysis.report.common import SIZES
+
+SCHEMA_VERSION = 1
+
+
+def machine():
+    """Facts of the machine and software a timing belongs to."""
+    import numpy
+
+    from bake import __version__, runtime
+
+    versions = {"bake": __version__, "python": platform.python_version(), "numpy": numpy.__version__}
+    for mod in ("warp", "matplotlib", "scipy"):
+        try:
+            versions[mod] = __import__(mod).__version__
+        except Exception:  # a missing optional package is a fact, not a failure
+            versions[mod] = None
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {
+        "cpu_count": os.cpu_count(),
+        "affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "threads": runtime.thread_count(),
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "versions": versions,
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "load_average_start": list(load) if load else None,
+    }
+
+
+def _area_lights(size):
+    """bake.analysis.arealights.evaluate(size), or why it is not in this report."""
+    try:
+        import importlib
+
+        mod = importlib.import_module("bake.analysis.arealights")
+    except ImportError as exc:
+        return {"available": False, "reason": f"bake.analysis.arealights is not importable ({exc})"}
+    try:
+        out = mod.evaluate(size)
+        json.dumps(out)
+    except Exception as exc:  # their failure must not lose the rest of the report; it is stated
+        return {"available": False, "reason": f"bake.analysis.arealights.evaluate({size!r}) raised {type(exc).__name__}: {exc}"}
+    return {"available": True, **out}
+
+
+# bake preview's settings in the report: "small" keeps it to a few seconds
+PREVIEW = {"small": dict(size=24, columns=6, samples=64, spec_size=32), "full": {}}
+
+
+def _preview(env, size):
+    """bake.analysis.preview.render(env) when present: (PNG bytes, its numbers) or (None, the reason)."""
+    try:
+        import importlib
+
+        mod = importlib.import_module("bake.analysis.preview")
+        render, figure, summary = mod.render, mod.figure, mod.summary
+    except (ImportError, AttributeError) as exc:
+        return None, {"figure": None, "reason": f"bake.analysis.preview is not available ({exc})"}
+    try:
+        from bake.analysis.report.plots import _png
+
+        result = render(env, **PREVIEW[size])
+        return _png(figure(result)), {"figure": "preview.png", **summary(result)}
+    except Exception as exc:  # stated in the report, which still completes
+        return None, {"figure": None, "reason": f"bake.analysis.preview raised {type(exc).__name__}: {exc}"}
+
+
+PRESET_DEFINITIONS = {
+    "specular": "bake.products.specular.QUALITY: draft / production = samples per texel at level 2 "
+                "(S/2 at level 1, doubling per level), reference = the exact convolution",
+    "dfg": "bake.pipeline.config.QUALITY_PRESETS dfg_samples (quadrature evaluations per texel) at the report's DFG "
+           "preset size",
+    "irradiance": "no quality presets; 'default' is what bake irradiance / a run config bake when nothing is asked (sh2, no window)",
+    "ltc": "no quality presets; 'default' is bake ltc's default size (64)",
+}
+
+
+def presets(products):
+    out = []
+    for rec in products:
+        for s in rec["settings"]:
+            if s.get("preset"):
+                out.append({"product": rec["product"], "env": rec["env"], "preset": s["preset"], "setting": s["id"],
+                            "error": s["error"]["value"], "error_metric": rec["error_metric"], "seconds": s["seconds"],
+                            "errors": {k: v for k, v in s["error"].items() if k not in ("value", "per_mip")},
+                            "params": s["params"]})
+    return out
+
+
+def run(envs, size="small", labels=None, progress=None, draw=True):
+    """Measure everything; returns (report dict, {file name: PNG bytes}). `draw=False` skips the
+    figures (and matplotlib): the numbers are the same."""
+    if size not in SIZES:
+        raise ConfigError("--size", f"unknown size {size!r} (expected one of {', '.join(SIZES)})")
+    from bake.analysis.report import dfg, irradiance, ltc, plots, specular
+
+    say = progress or (lambda msg: None)
+    labels = labels or [e.meta.get("source", f"env{i}") for i, e in enumerate(envs)]
+    facts = machine()
+    products, figures = [], {}
+    for i, (env, label) in enumerate(zip(envs, labels)):
+        tag = "" if len(envs) == 1 else f"_{i}"
+        say(f"specular: {label}")
+        rec, pan = specular.sweep(env, label, size)
+        rec["figures"] = [f"specular_error_time{tag}.png", f"specular_panels{tag}.png"]
+        products.append(rec)
+        if draw:
+            from bake.layouts.cube import pack
+
+            rows = [(f"{p} (S={specular.S.QUALITY[p]})", pack(pan["reference"], "hcross"), pack(pan[p], "hcross"))
+                    for p in ("draft", "production")]
+            figures[rec["figures"][1]] = plots.panels(
+                rows, f"specular, {label}: mip {specular.PANEL_LEVEL} of the {rec['error_size']} chain (horizontal cross)")
+        say(f"irradiance: {label}")
+        rec, pan = irradiance.sweep(env, label, size)
+        rec["figures"] = [f"irradiance_error_time{tag}.png", f"irradiance_panels{tag}.png"]
+        products.append(rec)
+        if draw:
+            figures[rec["figures"][1]] = plots.panels([(b, pan["reference"], pan[b]) for b in irradiance.PANEL_BASES],
+                                                      f"irradiance, {label} (lat-long)")
+    say("dfg")
+    rec = dfg.sweep(size)
+    rec["figures"] = ["dfg_error_time.png"]
+    products.append(rec)
+    say("ltc")
+    rec = ltc.sweep(size)
+    rec["figures"] = ["ltc_error_time.png"]
+    products.append(rec)
+    for rec in products:
+        title = f"{rec['product']}" + (f", {rec['env']}" if rec["env"] else "") + f" (--size {size})"
+        if draw:
+            figures[rec["figures"][0]] = plots.error_vs_time(rec, title)
+    say("area lights")
+    area = _area_lights(size)
+    say("preview")
+    preview_png, preview = _preview(envs[0], size) if draw else (None, {"figure": None, "reason": "--json-only"})
+    if preview_png is not None:
+        figures["preview.png"] = preview_png
+    if not draw:
+        for rec in products:
+            rec["figures"] = []
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    facts["load_average_end"] = list(load) if load else None
+    report = {
+        "schema": SCHEMA_VERSION, "size": size, "envs": labels, "machine": facts,
+        "products": products,
+        "presets": {"definitions": PRESET_DEFINITIONS, "measured": presets(products)},
+        "area_lights": area,
+        "preview": preview,
+    }
+    return report, figures
+
+
+def write(out_dir, report, figures, json_only=False):
+    """Write report.json (+ report.md and the PNGs) into out_dir, each file atomically."""
+    from pathlib import Path
+
+    from bake.fileio import write_bytes, write_text
+    from bake.analysis.report.markdown import render
+
+    from bake.fileio import atomic_set
+
+    out = Path(out_dir)
+    files = [out / "report.json"]
+    with atomic_set():  # the report's files are renamed into place together, or none is
+        write_text(files[0], json.dumps(report, indent=1, sort_keys=False) + "\n")
+        if not json_only:
+            for name, data in figures.items():
+                write_bytes(out / name, data)
+                files.append(out / name)
+            write_text(out / "report.md", render(report))
+            files.append(out / "report.md")
+    return [str(f) for f in files]
+
+
+__all__ = ["run", "write", "machine", "presets"]
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use `bake report`")

@@ -1,0 +1,1 @@
+"""Configs, the planner, and the cached product graph: config -> plan -> graph -> files."""

@@ -1,0 +1,815 @@
+"""The product graph: nodes with declared inputs, content-hash keys, a shared on-disk cache.
+
+    source:sky ──> specular_ggx ──> write:specular_ggx ──> out/specular_ggx.exr
+               ├─> irradiance ───> write:irradiance ────> out/irradiance.json
+               │        └──────────┐
+               └───────────────────┴> target_gltf ──────> out/gltf.glb
+    dfg (no input) ─────────────────> write:dfg ────────> out/dfg.exr
+
+Kinds of node:
+  source    an environment; never cached (reading is cheap), keyed by the bytes of its file(s)
+            (or its procedural spec) and its ingest settings.
+  product   convert / specular / irradiance / dfg / ltc: arrays (data.npz) + metadata (info.json).
+  write     a product's own output file(s); target: an engine file combining products.
+
+Key of a node = sha256 of {kind, settings, keys of its inputs, code version}, where the code version
+is bake.__version__ plus the sha256 of the source files the kind runs (CODE below). Changing one
+setting therefore changes that node's key and the keys of everything downstream, and nothing else.
+
+Cache layout (default $BAKE_CACHE_DIR/products, else ~/.cache/bake/products):
+    <root>/<key[:2]>/<key>/info.json, data.npz, files/...   one entry per node
+    <root>/tmp/                                             entries being built
+An entry is built in a fresh folder under tmp/ and renamed into place in one os.rename, so it is
+either complete or absent: a run killed mid-write leaves only a stray tmp folder (removed by a
+later run once it is an hour old). info.json lists the sha256 of every file in the entry and carries
+the sha256 of its own canonical JSON (so the metadata it serves, the irradiance coefficients
+among them, is checked too); both are checked on every read, and a damaged entry is moved aside
+and rebuilt. Two runs that build the same
+entry at once both succeed: the second rename finds the entry present and drops its own copy
+(the bytes are the same, see the determinism note in docs/pipeline.md). No lock is needed.
+
+Outputs are copied from cache entries with bake.fileio.write_bytes (temp file + rename); a file
+whose bytes already match is not rewritten, so its mtime stays (make stays incremental).
+"""
+
+import contextlib
+import copy
+import hashlib
+import importlib.util
+import io
+import json
+import logging
+import os
+import re
+import shutil
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import bake
+from bake.errors import BakeError, ConfigError
+from bake.writers.image import PINNED_DATETIME as _WRITERS_DATETIME
+
+# Source files each kind of node runs (package-relative; "kernels/..." is bake.kernels).
+_LAYOUTS = ["layouts/__init__.py", "layouts/cube.py", "layouts/latlong.py", "layouts/octahedral.py", "layouts/sphere.py",
+            "layouts/angular.py", "layouts/paraboloid.py", "layouts/disk.py", "envmap.py"]
+_RESAMPLE = ["resample/__init__.py", "resample/chain.py", "kernels/resample.py", "kernels/chain.py", "kernels/layouts.py"]
+CODE = {
+    "source": ["ingest/__init__.py", "ingest/procedural.py", *_LAYOUTS],
+    "convert": [*_RESAMPLE, *_LAYOUTS],
+    "specular": ["products/specular.py", "brdf.py", "kernels/prefilter.py", "kernels/microfacet.py", *_RESAMPLE, *_LAYOUTS],
+    "irradiance": ["products/irradiance.py", "kernels/irradiance.py", "kernels/sh.py", *_LAYOUTS],
+    "dfg": ["products/dfg.py", "kernels/dfg.py", "kernels/microfacet.py", "brdf.py"],
+    "ltc": ["products/ltc.py", "kernels/ltc_fit.py", "brdf.py"],
+    "write": ["writers/envmap.py", "writers/image.py", "writers/tables.py", "cli/commands/specular.py", "cli/commands/dfg.py",
+              "cli/commands/irradiance.py", "fileio.py"],
+    "target": ["writers/targets.py", "writers/texture.py", "writers/gltf.py", "writers/ktx2.py", "writers/dds.py",
+               "writers/exr.py", "writers/packing.py", "fileio.py"],
+}
+STALE_TMP_SECONDS = 3600
+
+
+def _file_for(rel):
+    if rel.startswith("kernels/"):
+        spec = importlib.util.find_spec("bake.kernels")
+        return Path(list(spec.submodule_search_locations)[0]) / rel[len("kernels/"):]
+    return Path(bake.__file__).parent / rel
+
+
+_code_cache = {}
+
+
+def code_version(kind):
+    """bake.__version__ + sha256 over the kind's source files (and this file): the code part of a key."""
+    if kind not in _code_cache:
+        h = hashlib.sha256(bake.__version__.encode())
+        for rel in sorted(set(CODE[kind])) + ["pipeline/graph.py"]:
+            p = _file_for(rel)
+            h.update(rel.encode())
+            h.update(p.read_bytes() if p.exists() else b"<missing>")
+        _code_cache[kind] = f"{bake.__version__}+{h.hexdigest()[:16]}"
+    return _code_cache[kind]
+
+
+def canonical(obj):
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+
+
+def sha256_bytes(data):
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------------------------ nodes
+@dataclass
+class Node:
+    name: str  # "source:sky", "specular_ggx", "write:specular_ggx", "target_gltf"
+    kind: str  # source | convert | specular | irradiance | dfg | ltc | write | target
+    settings: dict
+    inputs: list = field(default_factory=list)  # names of the nodes it reads
+    product: str = None  # the product a write node writes
+    key: str = None
+
+    @property
+    def cached(self):
+        return self.kind != "source"
+
+
+# Product keys that only change how its file is written -> their name in the write node's settings
+# (whose "format" is the product type). They key the write node, not the product: changing the
+# range policy or the pixel type rewrites the file; it does not recompute the chain.
+WRITE_SETTINGS = {"packing": "packing", "overrange": "overrange", "format": "pixel_format"}
+
+
+def build(cfg):
+    """Config -> {name: Node} in dependency order (sources, products, writes, targets)."""
+    nodes = {}
+    for sname, s in cfg.sources.items():
+        nodes[f"source:{sname}"] = Node(f"source:{sname}", "source", dict(s))
+    for pname, p in cfg.products.items():
+        settings = {k: v for k, v in p.items() if k not in ("type", "output", "source", *WRITE_SETTINGS)}
+        inputs = [f"source:{p['source']}"] if "source" in p else []
+        nodes[pname] = Node(pname, p["type"], settings, inputs)
+    for pname, p in cfg.products.items():
+        if "output" in p:
+            ws = {"path": p["output"], "format": p["type"]}
+            ws.update({w: p[k] for k, w in WRITE_SETTINGS.items() if k in p})
+            nodes[f"write:{pname}"] = Node(f"write:{pname}", "write", ws, [pname], product=pname)
+    for oname, o in cfg.outputs.items():
+        ins = [o["specular"]] + ([o["irradiance"]] if "irradiance" in o else [])
+        nodes[oname] = Node(oname, "target", dict(o), ins)
+    for n in nodes.values():
+        n.key = None
+    for n in nodes.values():
+        _key(cfg, nodes, n)
+    return nodes
+
+
+def _source_content(cfg, s):
+    """sha256 of what a source reads: its procedural spec, or the bytes of its file(s)."""
+    from bake.pipeline.config import source_path
+
+    spec = s["input"]
+    if spec.startswith("procedural:"):
+        return sha256_bytes(spec.encode())
+    p = Path(source_path(cfg, spec))
+    if "{face}" in spec:
+        files = sorted(p.parent.glob(p.name.replace("{face}", "*")))
+    elif p.is_dir():
+        files = sorted(f for f in p.iterdir() if f.is_file())
+    else:
+        files = [p]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode())
+        h.update(sha256_file(f).encode())
+    return h.hexdigest()
+
+
+def _key(cfg, nodes, n):
+    if n.key is not None:
+        return n.key
+    doc = {"kind": n.kind, "settings": n.settings, "code": code_version(n.kind),
+           "inputs": [_key(cfg, nodes, nodes[i]) for i in n.inputs]}
+    if n.kind == "source":
+        doc["settings"] = {k: v for k, v in n.settings.items() if k != "input"}
+        doc["content"] = _source_content(cfg, n.settings)
+    n.key = sha256_bytes(canonical(doc).encode())
+    return n.key
+
+
+# ------------------------------------------------------------------------------------ cache
+def default_cache_dir():
+    from bake.runtime import cache_dir
+
+    return cache_dir() / "products"
+
+
+INFO_DIGEST = "info_sha256"  # info.json's own checksum: sha256 of canonical() of the rest of it
+
+
+class Cache:
+    """Content-addressed entries; see the module docstring for the atomicity argument.
+
+    Everything an entry serves is verified before it is used: info.json carries the sha256 of its
+    own canonical JSON (INFO_DIGEST) and lists the sha256 of every other file, and the entry must
+    hold exactly those files. `get` reads and verifies an entry once, `info` then serves that
+    verified copy (never a second read that could differ); a damaged entry is moved aside and
+    computed again, never an error."""
+
+    def __init__(self, root=None):
+        self.root = Path(root) if root is not None else default_cache_dir()
+        self.tmp = self.root / "tmp"
+        self._served = {}  # key -> the info verified by get() or written by put() in this process
+        try:
+            self.tmp.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BakeError(self.root, f"cannot create the cache folder: {exc.strerror or exc}") from None
+        self._sweep()
+
+    def _sweep(self):
+        from bake import fileio
+        from bake.runtime import cache_dir
+
+        # entries being built by a process that is gone (kill -9) at once, and the temporaries of
+        # the cache files a run may not write again (a plan or procedural rendering whose product
+        # entry was completed before the kill)
+        for folder in (self.tmp, cache_dir() / "plans", cache_dir() / "procedural"):
+            fileio.sweep(folder)
+        now = time.time()
+        for p in self.tmp.iterdir():
+            with contextlib.suppress(OSError):
+                if now - p.stat().st_mtime > STALE_TMP_SECONDS:
+                    shutil.rmtree(p, ignore_errors=True)
+
+    def path(self, key):
+        return self.root / key[:2] / key
+
+    def get(self, key):
+        """The entry folder if it is present and intact, else None (a damaged one is moved aside)."""
+        p = self.path(key)
+        self._served.pop(key, None)
+        for stray in (p.parent, p):  # a file where a folder belongs (hand-made, foreign) is damage too
+            if os.path.lexists(stray) and not stray.is_dir():
+                self._move_aside(stray, key)
+                return None
+        if not os.path.lexists(p):
+            return None
+        doc = self._verified(key)
+        if doc is not None:
+            self._served[key] = doc
+            return p
+        self._move_aside(p, key)
+        return None
+
+    def _verified(self, key):
+        """The info an entry serves if the entry is intact, else None: info.json parses, its own
+        digest matches its content, it names `key`, and the folder holds exactly the files it
+        lists (plus itself), each with its sha256."""
+        p = self.path(key)
+        try:
+            doc = json.loads((p / "info.json").read_text(encoding="utf-8"))
+            digest = doc.pop(INFO_DIGEST)
+            if digest != sha256_bytes(canonical(doc).encode()) or doc["key"] != key:
+                return None
+            hashes = doc["hashes"]
+            present = {f.relative_to(p).as_posix() for f in p.rglob("*") if f.is_symlink() or not f.is_dir()}
+            if present != {*hashes, "info.json"}:  # a file missing, or one nothing lists
+                return None
+            if not all(sha256_file(p / rel) == want for rel, want in hashes.items()):
+                return None
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):  # unreadable, not JSON, not a dict
+            return None
+        return doc
+
+    def _move_aside(self, p, key):
+        with contextlib.suppress(OSError):
+            os.rename(p, self.tmp / f"damaged-{key[:12]}-{uuid.uuid4().hex[:8]}")
+
+    def info(self, key):
+        """The entry's info as verified by get() or written by put() in this process (read and
+        checked once, then served from memory); an entry not seen yet is verified now."""
+        doc = self._served.get(key)
+        if doc is None:
+            if self.get(key) is None:
+                raise BakeError(self.path(key), "cache entry is missing or damaged (expected an entry get() or put() "
+                                                "has verified)")
+            doc = self._served[key]
+        return copy.deepcopy(doc)
+
+    def put(self, key, fill, replace=False):
+        """Build an entry: `fill(folder) -> info dict` writes the files; info.json (with their hashes)
+        is written last, then the folder is renamed into place. Returns the entry folder."""
+        from bake import fileio
+
+        work = fileio.make_temp_dir(self.tmp, key[:12])  # named after its process: swept once that is gone
+        try:
+            info = fill(work) or {}
+            hashes = {}
+            for f in sorted(work.rglob("*")):
+                if f.is_file():
+                    hashes[f.relative_to(work).as_posix()] = sha256_file(f)
+            # served as it reads back from info.json (keys sorted: writers iterate some of them)
+            info = json.loads(json.dumps({**info, "key": key, "hashes": hashes}, sort_keys=True))
+            digest = sha256_bytes(canonical(info).encode())
+            (work / "info.json").write_text(json.dumps({**info, INFO_DIGEST: digest}, indent=1, sort_keys=True),
+                                            encoding="utf-8")
+            final = self.path(key)
+            final.parent.mkdir(parents=True, exist_ok=True)
+            if replace and final.exists():
+                with contextlib.suppress(OSError):
+                    os.rename(final, self.tmp / f"old-{key[:12]}-{uuid.uuid4().hex[:8]}")
+            try:
+                os.rename(work, final)
+            except OSError:
+                if not (final / "info.json").exists():
+                    raise
+                shutil.rmtree(work, ignore_errors=True)  # another run built the same entry first
+                info = self._verified(key) or info  # its info (same files, its own timings)
+            self._served[key] = info
+            return final
+        except BaseException:
+            shutil.rmtree(work, ignore_errors=True)
+            raise
+
+
+# ------------------------------------------------------------------------------- products
+def _npz_bytes(arrays):
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _save_npz(folder, arrays):
+    (folder / "data.npz").write_bytes(_npz_bytes(arrays))
+
+
+def _load_npz(folder):
+    with np.load(folder / "data.npz") as z:
+        return {k: z[k] for k in z.files}
+
+
+def _mean_error(levels, source):
+    """Relative change of the sphere-mean luminance per level from the source's: a normalised,
+    rotation-invariant lobe (and a resampling) preserves it, so any change is error."""
+    luma = source.luma()
+    ref = float(np.dot(source.mean_radiance(), luma))
+    out = []
+    for env in levels:
+        m = float(np.dot(env.mean_radiance(), luma))
+        out.append(round(abs(m - ref) / ref, 6) if ref > 0 else 0.0)
+    return out
+
+
+def compute_product(node, env, folder):
+    """Run one product into `folder`; returns its info (metadata, error estimate, timings)."""
+    s = node.settings
+    t0 = time.perf_counter()
+    if node.kind == "convert":
+        from bake.resample import resample
+
+        layout = "cube" if s["to"] in ("hcross", "vcross", "hstrip", "vstrip", "faces") else s["to"]
+        out = resample(env, layout, s["size"])
+        _save_npz(folder, {"data": out.data})
+        meta = {"layout": layout, "to": s["to"], "size": s["size"]}
+        error = {"metric": "relative change of the sphere-mean luminance", "value": _mean_error([out], env)[0]}
+    elif node.kind == "specular":
+        from bake.products import specular as sp
+
+        full = sp.level_sizes(s["size"], s["layout"], s["min_size"])
+        k = s["first_mip"]
+        rough = sp.level_roughness(len(full), s["mapping"])
+        chain = sp.prefilter(env, full[k], layout=s["layout"], lobe=s["lobe"], quality=s["quality"], samples=s.get("samples"),
+                             min_size=s["min_size"], mapping=s["mapping"], roughness=rough[k:] if k else None)
+        # The input's radiance SH (L2) travels with the chain: an engine target without an
+        # irradiance product still carries the SH that `bake specular OUT.ktx2` would give it.
+        from bake.products.irradiance import sh_project
+
+        _save_npz(folder, {**{f"level{i}": lev.data for i, lev in enumerate(chain.levels)},
+                           "sh": np.asarray(sh_project(env, 2, sp.SH_FRAME), np.float64)})
+        meta = {**chain.meta(), "first_mip": k, "full_sizes": full}
+        error = {"metric": "relative change of the sphere-mean luminance per level (a normalised lobe preserves it)",
+                 "values": _mean_error(chain.levels, env)}
+    elif node.kind == "irradiance":
+        from bake.products import irradiance as P
+
+        names = P.parse_bases(s["bases"])
+        settings = P.Settings(window=s["window"], frame=s["frame"], normal=tuple(s["normal"]), size=s["size"],
+                              sg_sharpness=s.get("sg_sharpness"))
+        results, ctx = P.bake(env, names, settings, exact=s["report"])
+        maps = {f"map_{n}": results[n].envmap.data for n in names if n in P.MAP_BASES}
+        _save_npz(folder, maps)
+        meta = {"layout": env.layout, "size": [env.width, env.height], "frame": s["frame"],
+                "frame_matrix": P.frame_matrix(s["frame"]).tolist(),
+                "units": "irradiance E = int L max(n.w, 0) dw, not divided by pi (radiance where named)",
+                "bases": {n: r.data for n, r in results.items()}, "maps": {n: results[n].envmap.layout for n in names if n in P.MAP_BASES}}
+        error = None
+        if s["report"]:
+            rows = P.report(ctx, results)
+            error = {"metric": "relative RMSE of E against the exact convolution",
+                     "values": {r["basis"]: round(r["rel_rmse"], 6) for r in rows if r["basis"] != "exact"}}
+    elif node.kind == "dfg":
+        from bake.products import dfg
+
+        table, meta = dfg.build(size=s["size"], samples=s["samples"], kind=s["kind"])
+        meta = {k: v for k, v in meta.items() if k != "seconds"}  # timings go to the run report
+        _save_npz(folder, {"table": table})
+        error = None
+    elif node.kind == "ltc":
+        from bake.pipeline.config import ltc_available
+
+        if not ltc_available():
+            raise ConfigError(node.name, "LTC tables are not available in this build (bake/products/ltc.py is missing)")
+        from bake.products import ltc
+
+        ltc1, ltc2, meta, extra = ltc.build(size=s["size"])
+        meta = {k: v for k, v in meta.items() if k not in ("seconds", "fit_seconds")}
+        _save_npz(folder, {"ltc_1": ltc1, "ltc_2": ltc2})
+        obj = np.asarray(extra.get("objective", np.zeros(1)), np.float64)
+        error = {"metric": "LTC fit objective, max over the table", "value": float(np.nanmax(obj))}
+    else:
+        raise BakeError(node.name, f"unknown product kind {node.kind!r}")
+    return {"node": node.name, "kind": node.kind, "settings": node.settings, "meta": meta, "error": error,
+            "seconds": round(time.perf_counter() - t0, 4)}
+
+
+def _chain_from(entry, info):
+    from bake.envmap import EnvMap
+    from bake.products.specular import SpecularChain
+
+    m = info["meta"]
+    data = _load_npz(entry)
+    levels = [EnvMap(m["layout"], data[f"level{i}"]) for i in range(len(m["sizes"]))]
+    return SpecularChain(layout=m["layout"], lobe=m["lobe"], mapping=m["mapping"], quality=m["quality"], levels=levels,
+                         roughness=m["roughness"], alpha=m["alpha"], samples=m["samples"], source_size=m["source_size"])
+
+
+def write_product(node, entry, info, folder, source_label=None):
+    """Write a product's own output from its cache entry into `folder`/files/<path>, through the
+    writers' range policy (the product's `overrange`, and `format` for EXR pixels)."""
+    from bake.envmap import EnvMap
+
+    rel = node.settings["path"]
+    out = folder / "files" / rel
+    out.parent.mkdir(parents=True, exist_ok=True)
+    kind = info["kind"]
+    m = info["meta"]
+    overrange = node.settings.get("overrange", "error")
+    fmt = node.settings.get("pixel_format")
+    if kind == "convert":
+        from bake.writers.envmap import write_envmap
+
+        env = EnvMap(m["layout"], _load_npz(entry)["data"])
+        packing = m["to"] if m["layout"] == "cube" and m["to"] != "cube" else None
+        write_envmap(str(out), env, packing=packing, fmt=fmt, overrange=overrange)
+    elif kind == "specular":
+        from bake.cli.commands.specular import write_chain
+
+        write_chain(str(out), _chain_from(entry, info), packing=node.settings.get("packing"), fmt=fmt, overrange=overrange)
+    elif kind == "irradiance":
+        from bake.cli.commands import irradiance as cmd
+        from bake.writers import tables
+        from bake.writers.envmap import write_envmap
+
+        doc = {"input": source_label or "", **{k: v for k, v in m.items() if k != "maps"}}
+        data = _load_npz(entry)
+        for name, layout in m["maps"].items():
+            target = out.with_name(f"{out.stem}.{name}.exr")
+            write_envmap(str(target), EnvMap(layout, data[f"map_{name}"]), fmt=fmt, overrange=overrange)
+            doc["bases"][name]["file"] = target.name
+        if out.suffix == ".json":
+            tables.write_json(out, doc)
+        else:
+            arrays, notes = cmd.header_arrays(doc)
+            tables.write_c_header(out, cmd.HEADER_NAME, arrays, cmd.header_conventions(doc, notes))
+    elif kind == "dfg":
+        from bake.cli.commands.dfg import write_table
+
+        write_table(out, _load_npz(entry)["table"], m, name=f"bake_dfg_{m['kind']}")
+    elif kind == "ltc":
+        from bake.writers import tables
+
+        data = _load_npz(entry)
+        if out.suffix == ".json":
+            tables.write_json(out, {**m, "ltc_1": data["ltc_1"], "ltc_2": data["ltc_2"]})
+        else:
+            conv = "\n".join(f"{k}: {v}" for k, v in m["conventions"].items())
+            tables.write_c_header(out, "bake_ltc", {"ltc_1": data["ltc_1"], "ltc_2": data["ltc_2"]}, conv)
+    return {"node": node.name, "kind": "write", "settings": node.settings}
+
+
+EXR_STAMPS = (b"DateTime\x00string\x00", b"capDate\x00string\x00")  # the attribute, and OpenEXR's name for it
+PINNED_DATETIME = _WRITERS_DATETIME.encode("ascii")  # the value the writers set themselves
+
+
+def pin_exr_datetime(path):
+    """OpenImageIO stamps every OpenEXR header with the wall-clock `DateTime` (stored as OpenEXR's
+    `capDate`) unless told otherwise, which would make two bakes of the same pixels differ.
+    Overwrite the stamp's value (same length, so no offset in the file moves) with a fixed one.
+    Returns the number of headers pinned. The writers set the fixed value themselves; this stays
+    as the guard for any EXR writer that does not."""
+    data = bytearray(Path(path).read_bytes())
+    count = 0
+    for stamp in EXR_STAMPS:
+        at = data.find(stamp)
+        while at >= 0:
+            v = at + len(stamp)
+            size = int.from_bytes(data[v:v + 4], "little")
+            if size == len(PINNED_DATETIME):
+                data[v + 4:v + 4 + size] = PINNED_DATETIME
+                count += 1
+            at = data.find(stamp, v)
+    if count:
+        Path(path).write_bytes(bytes(data))
+    return count
+
+
+def pin_files(folder):
+    for f in sorted((folder / "files").rglob("*.exr")):
+        if f.read_bytes()[:4] == b"\x76\x2f\x31\x01":  # the OpenEXR magic number
+            pin_exr_datetime(f)
+
+
+def write_target(node, entries, folder):
+    """An engine file (bake.writers.targets.write_for_target) from a chain and SH."""
+    from bake.writers.targets import write_for_target
+
+    o = node.settings
+    out = folder / "files" / o["path"]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    spec_entry, spec_info = entries[o["specular"]]
+    chain = _chain_from(spec_entry, spec_info)
+    if "irradiance" in o:
+        irr_info = entries[o["irradiance"]][1]
+        sh = np.asarray(irr_info["meta"]["bases"]["sh2"]["radiance"], np.float64)
+    else:  # the source's own SH, stored with the chain
+        sh = _load_npz(spec_entry).get("sh")
+    extra = {"intensity": o["intensity"]} if o["target"] == "gltf" else {}
+    write_for_target(out, o["target"], chain.arrays(), irradiance_sh=sh, roughness=chain.roughness,
+                     overrange=o["overrange"], **extra)
+    return {"node": node.name, "kind": "target", "settings": o}
+
+
+# ------------------------------------------------------------------------------------ run
+@dataclass
+class RunResult:
+    name: str
+    output_dir: Path
+    manifest: Path = None
+    computed: list = field(default_factory=list)  # node names computed this run
+    cached: list = field(default_factory=list)  # node names found in the cache
+    loaded: list = field(default_factory=list)  # sources read
+    written: list = field(default_factory=list)  # output files (re)written
+    unchanged: list = field(default_factory=list)  # output files already up to date
+    seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+    dry_run: bool = False
+    plan: dict = field(default_factory=dict)  # node -> "compute" | "cached" (dry run and real run)
+
+    def summary(self):
+        return {"name": self.name, "output_dir": str(self.output_dir), "manifest": str(self.manifest) if self.manifest else None,
+                "computed": self.computed, "cached": self.cached, "sources_loaded": self.loaded,
+                "written": self.written, "unchanged": self.unchanged, "seconds": round(self.seconds, 3),
+                "dry_run": self.dry_run}
+
+
+def _levels(nodes):
+    """Nodes grouped by depth (every node after all its inputs)."""
+    depth = {}
+
+    def d(n):
+        if n.name not in depth:
+            depth[n.name] = 1 + max((d(nodes[i]) for i in n.inputs), default=-1)
+        return depth[n.name]
+
+    for n in nodes.values():
+        d(n)
+    waves = {}
+    for n in nodes.values():
+        waves.setdefault(depth[n.name], []).append(n)
+    return [waves[k] for k in sorted(waves)]
+
+
+def run(cfg, *args, **kwargs):
+    """Bake `cfg` (see `_run`) with the output gate's guard on: nothing the run writes may replace
+    a file it read (bake.gates.outputs.guard)."""
+    from bake.gates.outputs import guard
+
+    with guard():
+        return _run(cfg, *args, **kwargs)
+
+
+def _run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fail_after=None):
+    """Bake `cfg`: compute the nodes whose keys are not in the cache, copy outputs, write the
+    manifest. `fail_after` (tests) raises inside the named node's write to simulate a kill."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from bake.progress import Reporter
+
+    t_start = time.perf_counter()
+    reporter = reporter or Reporter(mode="quiet")
+    cache = cache if isinstance(cache, Cache) else Cache(cache)
+    nodes = build(cfg)
+    res = RunResult(cfg.name, cfg.output_dir, dry_run=dry_run)
+
+    # What must be computed: every cached node whose entry is missing (all with --force), and
+    # nothing else. Sources are read only when a product that needs them is computed.
+    todo = []
+    for n in nodes.values():
+        if not n.cached:
+            continue
+        hit = not force and cache.get(n.key) is not None
+        res.plan[n.name] = "cached" if hit else "compute"
+        if hit:
+            res.cached.append(n.name)
+        else:
+            todo.append(n.name)
+    reporter.start(cfg.name, total=len(todo), cached=len(res.cached))
+    if dry_run:
+        for n in nodes.values():
+            if n.cached:
+                reporter.node(n.name, "would compute" if n.name in todo else "cached", 0.0)
+        res.seconds = time.perf_counter() - t_start
+        reporter.finish(res)
+        return res
+
+    envs, env_lock, locks = {}, threading.Lock(), {}
+    from bake.pipeline.config import source_path
+
+    def source(name):
+        with env_lock:
+            lock = locks.setdefault(name, threading.Lock())
+        with lock:
+            if name not in envs:
+                from bake import ingest
+
+                s = nodes[name].settings
+                t0 = time.perf_counter()
+                envs[name] = ingest.load(source_path(cfg, s["input"]), from_layout=s.get("from"), nonfinite=s["nonfinite"],
+                                         colorspace=s.get("colorspace"), working=s["working_space"])
+                res.loaded.append(name)
+                res.timings[name] = {"status": "read", "seconds": round(time.perf_counter() - t0, 4)}
+            return envs[name]
+
+    def entry(name):
+        return cache.path(nodes[name].key), cache.info(nodes[name].key)
+
+    def do(n):
+        t0 = time.perf_counter()
+        reporter.node_start(n.name)
+
+        def fill(folder):
+            if n.kind == "write":
+                e, info = entry(n.product)
+                prod = cfg.products[n.product]
+                label = cfg.sources[prod["source"]]["input"] if "source" in prod else None
+                out = write_product(n, e, info, folder, source_label=label)
+            elif n.kind == "target":
+                out = write_target(n, {i: entry(i) for i in n.inputs}, folder)
+            else:
+                env = source(n.inputs[0]) if n.inputs else None
+                out = compute_product(n, env, folder)
+            if n.kind in ("write", "target"):
+                pin_files(folder)
+            if fail_after == n.name:
+                raise KeyboardInterrupt(f"simulated kill inside {n.name}")
+            return out
+
+        try:
+            cache.put(n.key, fill, replace=force)
+        except BakeError as exc:
+            # Name the output file, not the cache folder it was being written in.
+            if exc.where and "/files/" in exc.where and str(cache.tmp) in exc.where:
+                exc.where = str(Path(cfg.output_dir) / exc.where.split("/files/", 1)[1])
+                exc.args = (exc.line(),)
+            raise
+        dt = time.perf_counter() - t0
+        res.timings[n.name] = {"status": "computed", "seconds": round(dt, 4)}
+        reporter.node(n.name, "computed", dt)
+        return n.name
+
+    with _renamed_logs(cache.tmp, cfg.output_dir):
+        _compute(cfg, nodes, todo, jobs, do, res)
+    for name in res.cached:
+        info = cache.info(nodes[name].key)
+        res.timings[name] = {"status": "cached", "seconds": 0.0, "computed_seconds": info.get("seconds")}
+        reporter.node(name, "cached", 0.0)
+    res.computed.sort(key=list(nodes).index)
+
+    # Outputs and manifest
+    materialize(cfg, nodes, cache, res)
+    res.seconds = time.perf_counter() - t_start
+    write_report(cfg, res)
+    reporter.finish(res)
+    return res
+
+
+def _compute(cfg, nodes, todo, jobs, do, res):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from bake import runtime
+
+    if not todo:
+        return
+    if any(nodes[t].kind in ("convert", "specular", "irradiance", "dfg") for t in todo):
+        runtime.warp()  # initialise once, before worker threads
+    for wave in _levels({k: v for k, v in nodes.items()}):
+        names = [n for n in wave if n.name in todo]
+        if not names:
+            continue
+        if jobs > 1 and len(names) > 1:
+            with ThreadPoolExecutor(max_workers=jobs) as pool:
+                done = list(pool.map(do, names))
+        else:
+            done = [do(n) for n in names]
+        res.computed += done
+
+
+class _OutputNames(logging.Filter):
+    """Log records name the output file, not the cache folder it is being written in."""
+
+    def __init__(self, tmp, out_dir):
+        super().__init__()
+        self.pattern = re.compile(re.escape(str(tmp)) + r"/[^/\s]+/files/")
+        self.out = str(out_dir).rstrip("/") + "/"
+
+    def filter(self, record):
+        msg = record.getMessage()
+        if self.pattern.search(msg):
+            record.msg, record.args = self.pattern.sub(self.out, msg), ()
+        return True
+
+
+@contextlib.contextmanager
+def _renamed_logs(tmp, out_dir):
+    f = _OutputNames(tmp, out_dir)
+    handlers = [h for lg in (logging.getLogger(), logging.getLogger("bake")) for h in lg.handlers]
+    for h in handlers:
+        h.addFilter(f)
+    try:
+        yield
+    finally:
+        for h in handlers:
+            h.removeFilter(f)
+
+
+def materialize(cfg, nodes, cache, res):
+    """Copy every output from its cache entry into the output folder and write the manifest, as
+    one set (bake.fileio.atomic_set): every changed file is written to a temporary first, and
+    only when all are written are they renamed into place, the manifest last. Guarantee: a
+    failure or signal while the set is written leaves the old outputs and the old manifest as
+    they were and no temporary behind; during the renames (microseconds) the old manifest is
+    already gone, so a manifest present always lists the files beside it (a kill -9 there
+    leaves no manifest; the next run completes the set)."""
+    from bake.fileio import atomic_set, sweep
+
+    out_dir = Path(cfg.output_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BakeError(out_dir, f"cannot create the output folder: {exc.strerror or exc}") from None
+    files = []
+    with atomic_set() as outputs:
+        for n in nodes.values():
+            if n.kind not in ("write", "target"):
+                continue
+            e = cache.path(n.key)
+            info = cache.info(n.key)
+            prod = nodes[n.product] if n.kind == "write" else None
+            prod_info = cache.info(prod.key) if prod is not None else None
+            for rel, digest in sorted(info["hashes"].items()):
+                if not rel.startswith("files/"):
+                    continue
+                rel_out = rel[len("files/"):]
+                dst = out_dir / rel_out
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                sweep(dst.parent)  # an interrupted run's temporaries, even where nothing is rewritten now
+                if dst.is_file() and sha256_file(dst) == digest:
+                    res.unchanged.append(rel_out)
+                else:
+                    outputs.write_bytes(dst, (e / rel).read_bytes())
+                    res.written.append(rel_out)
+                row = {"path": rel_out, "sha256": digest, "bytes": (e / rel).stat().st_size, "node": n.name, "key": n.key}
+                if prod is not None:
+                    row.update(product=prod.name, kind=prod.kind, product_key=prod.key, settings=prod.settings,
+                               error=prod_info.get("error"))
+                else:
+                    row.update(product=None, kind="target", inputs={i: nodes[i].key for i in n.inputs}, settings=n.settings,
+                               error=None)
+                files.append(row)
+        manifest = {
+            "bake_version": bake.__version__,
+            "config": cfg.name,
+            "time": "not recorded here (byte-identical manifests); per-node timings are in bake-run.json",
+            "sources": {n.name.split(":", 1)[1]: {"input": n.settings["input"], "key": n.key} for n in nodes.values()
+                        if n.kind == "source"},
+            "products": {n.name: {"kind": n.kind, "key": n.key, "settings": n.settings, "code": code_version(n.kind),
+                                  "inputs": n.inputs} for n in nodes.values() if n.cached},
+            "plan": [d.as_dict() for d in cfg.plan],
+            "outputs": sorted(files, key=lambda r: r["path"]),
+        }
+        text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
+        mpath = out_dir / cfg.manifest
+        if outputs.targets() or not (mpath.is_file() and mpath.read_bytes() == text.encode("utf-8")):
+            outputs.discard_first(mpath)  # gone before the first rename, back (new) after the last
+            outputs.write_text(mpath, text)
+    res.manifest = mpath
+
+
+def write_report(cfg, res):
+    """bake-run.json: what this run did and how long each node took (changes every run)."""
+    from bake.fileio import write_text
+
+    doc = {**res.summary(), "timings": res.timings, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    write_text(Path(cfg.output_dir) / "bake-run.json", json.dumps(doc, indent=1) + "\n")

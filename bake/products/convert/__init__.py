@@ -1,0 +1,1 @@
+"""The convert product: one environment resampled into another layout (bake.resample)."""

@@ -19,7 +19,6 @@ from pathlib import Path
 
 from bake.errors import BakeError
 
-FACE_NAMES = ("px", "nx", "py", "ny", "pz", "nz", "front", "back")
 MAX_LEVELS = 20  # {level} expands to at most this many levels (a 2^19 map)
 
 _protected = {}
@@ -50,7 +49,9 @@ def expand(path):
     path = str(path)
     out = [path]
     if "{face}" in path:
-        out = [p.replace("{face}", f) for p in out for f in FACE_NAMES]
+        from bake import layouts
+
+        out = [p.replace("{face}", f) for p in out for f in layouts.face_names()]
     if "{level}" in path:
         out = [p.replace("{level}", str(m)) for p in out for m in range(MAX_LEVELS)]
     return out

@@ -31,8 +31,8 @@ DEFAULT_FLOAT_SPACE = "Linear Rec.709 (sRGB)"
 DEFAULT_INTEGER_SPACE = "sRGB Encoded Rec.709 (sRGB)"
 NONFINITE_POLICIES = ("error", "zero", "neighbour")
 # --from values: layouts plus the cube's file packings
-FROM_CHOICES = ("latlong", "cube", "hcross", "vcross", "hstrip", "vstrip", "faces", "sphere", "angular", "paraboloid", "octahedral")
-PARABOLOID_FACES = ("front", "back")
+FROM_CHOICES = layouts.forms()  # --from values: layouts, the cube's file packings, faces
+PARABOLOID_FACES = layouts.get("paraboloid").face_names
 
 # Aspect ratio (w, h) reduced -> layout or packing name
 _ASPECTS = {(2, 1): "latlong", (4, 3): "hcross", (3, 4): "vcross", (6, 1): "hstrip", (1, 6): "vstrip"}

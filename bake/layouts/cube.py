@@ -20,10 +20,12 @@ A(s, t) = atan2(s t, sqrt(s^2 + t^2 + 1)), so a texel is A(s1,t1) - A(s0,t1) - A
 (as in Filament's CubemapUtils).
 """
 
+import functools
+
 import numpy as np
 
 from bake.errors import InputError
-from bake.layouts import Layout, register
+from bake.layouts import Kernels, Layout, register
 
 FACE_NAMES = ("px", "nx", "py", "ny", "pz", "nz")
 FACE_ALIASES = {
@@ -96,12 +98,111 @@ def pack(faces, packing, fill=0.0):
     return image
 
 
+@functools.cache
+def kernels():
+    """The warp functions of this layout (the contract: bake.kernels.layouts' docstring): built on
+    first use, so importing the layout (ingest, `bake info`, `bake plan`) does not import warp."""
+    import warp as wp
+
+    from bake.kernels.layouts import one_inside
+
+    @wp.func
+    def cube_to_dir(face: int, u: float, v: float):
+        s = 2.0 * u - 1.0
+        t = 2.0 * v - 1.0
+        d = wp.vec3(0.0)
+        if face == 0:
+            d = wp.vec3(1.0, -t, -s)
+        elif face == 1:
+            d = wp.vec3(-1.0, -t, s)
+        elif face == 2:
+            d = wp.vec3(s, 1.0, t)
+        elif face == 3:
+            d = wp.vec3(s, -1.0, -t)
+        elif face == 4:
+            d = wp.vec3(s, -t, 1.0)
+        else:
+            d = wp.vec3(-s, -t, -1.0)
+        return wp.normalize(d)
+
+    @wp.func
+    def cube_from_dir(d: wp.vec3):
+        ax = wp.abs(d[0])
+        ay = wp.abs(d[1])
+        az = wp.abs(d[2])
+        face = 0
+        sc = 0.0
+        tc = 0.0
+        ma = 1.0
+        # Ties go to X, then Y, then Z: a fixed order keeps the lookup deterministic on edges.
+        if ax >= ay and ax >= az:
+            ma = ax
+            if d[0] >= 0.0:
+                face = 0
+                sc = -d[2]
+            else:
+                face = 1
+                sc = d[2]
+            tc = -d[1]
+        elif ay >= az:
+            ma = ay
+            sc = d[0]
+            if d[1] >= 0.0:
+                face = 2
+                tc = d[2]
+            else:
+                face = 3
+                tc = -d[2]
+        else:
+            ma = az
+            tc = -d[1]
+            if d[2] >= 0.0:
+                face = 4
+                sc = d[0]
+            else:
+                face = 5
+                sc = -d[0]
+        return wp.vec3(float(face), 0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0))
+
+    @wp.func
+    def cube_density(face: int, u: float, v: float):
+        # d(omega) = ds dt / (1 + s^2 + t^2)^(3/2), ds dt = 4 du dv
+        s = 2.0 * u - 1.0
+        t = 2.0 * v - 1.0
+        r2 = 1.0 + s * s + t * t
+        return 4.0 / (r2 * wp.sqrt(r2))
+
+    @wp.func
+    def cube_to_ray_fast(face: int, u: float, v: float):
+        """cube_to_dir as selects, before its normalisation: a positive multiple of the direction
+        (face 2a + b has its major axis a with sign (-1)^b), for a `from_ray` mapping that depends
+        on the direction only up to scale."""
+        s = 2.0 * u - 1.0
+        t = 2.0 * v - 1.0
+        ma = wp.where(face % 2 == 0, 1.0, -1.0)
+        a = face // 2
+        x = wp.where(a == 0, ma, wp.where(a == 1, s, wp.where(face == 4, s, -s)))
+        y = wp.where(a == 0, -t, wp.where(a == 1, ma, -t))
+        z = wp.where(a == 0, -ma * s, wp.where(a == 1, ma * t, ma))
+        return wp.vec3(x, y, z)
+
+    @wp.func
+    def cube_to_dir_fast(face: int, u: float, v: float):
+        """cube_to_dir as selects: cube_to_ray_fast normalised."""
+        return wp.normalize(cube_to_ray_fast(face, u, v))
+
+    return Kernels(cube_to_dir, cube_from_dir, cube_density, one_inside, {"to_dir": cube_to_dir_fast, "to_ray": cube_to_ray_fast})
+
+
 LAYOUT = register(
     Layout(
         "cube",
+        kernels=kernels,
         faces=6,
         face_shape=lambda size: (size, size),
         texel_solid_angle=texel_solid_angle,
         description="cube map, six square faces",
+        packings=PACKINGS,
+        face_names=FACE_NAMES,
     )
 )

@@ -11,6 +11,8 @@ piece is integrated with 16x16 Gauss-Legendre between the clipped y limits, afte
 change of variable in x that removes the rim's square-root behaviour at the piece ends.
 """
 
+import functools
+
 import numpy as np
 
 
@@ -102,3 +104,23 @@ def clipped_integral(h, w, density):
             total += 0.5 * (hi - lo) * np.einsum("ni,i->n", inner_int, gw * jac)
         out[partial] = total
     return out
+
+
+@functools.cache
+def kernels():
+    """(disk_xy, disk_inside) as warp functions: the disk coordinates of the disk layouts (x to the
+    right, y up, the image square [-1, 1]^2) and 1 inside the unit disk, 0 outside."""
+    import warp as wp
+
+    @wp.func
+    def disk_xy(u: float, v: float):
+        return wp.vec2(2.0 * u - 1.0, 1.0 - 2.0 * v)
+
+    @wp.func
+    def disk_inside(face: int, u: float, v: float):
+        p = disk_xy(u, v)
+        if wp.dot(p, p) <= 1.0:
+            return 1.0
+        return 0.0
+
+    return disk_xy, disk_inside

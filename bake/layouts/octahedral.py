@@ -8,10 +8,12 @@ is exactly that of a spherical polygon. For an even size every fold line runs al
 or texel diagonals, so each texel splits into two triangles that each lie on one face.
 """
 
+import functools
+
 import numpy as np
 
 from bake.errors import BakeError
-from bake.layouts import Layout, register
+from bake.layouts import Kernels, Layout, register
 
 
 def octahedron_point(x, z):
@@ -54,9 +56,66 @@ def texel_solid_angle(h, w):
     return np.where(same_sign, anti, main)[None]
 
 
+@functools.cache
+def kernels():
+    """The warp functions of this layout (the contract: bake.kernels.layouts' docstring): built on
+    first use, so importing the layout (ingest, `bake info`, `bake plan`) does not import warp."""
+    import warp as wp
+
+    from bake.kernels.layouts import one_inside
+
+    @wp.func
+    def octahedral_to_dir(face: int, u: float, v: float):
+        x = 2.0 * u - 1.0
+        z = 2.0 * v - 1.0
+        # Past the square's edge the map continues mirrored (the octahedral border symmetry).
+        if x > 1.0:
+            x = 2.0 - x
+            z = -z
+        elif x < -1.0:
+            x = -2.0 - x
+            z = -z
+        if z > 1.0:
+            z = 2.0 - z
+            x = -x
+        elif z < -1.0:
+            z = -2.0 - z
+            x = -x
+        y = 1.0 - wp.abs(x) - wp.abs(z)
+        if y < 0.0:
+            # Lower hemisphere: unfold the corner triangles.
+            xo = x
+            x = (1.0 - wp.abs(z)) * wp.sign(xo)
+            z = (1.0 - wp.abs(xo)) * wp.sign(z)
+        return wp.normalize(wp.vec3(x, y, z))
+
+    @wp.func
+    def octahedral_from_dir(d: wp.vec3):
+        n1 = wp.abs(d[0]) + wp.abs(d[1]) + wp.abs(d[2])
+        x = d[0] / n1
+        z = d[2] / n1
+        if d[1] < 0.0:
+            xo = x
+            x = (1.0 - wp.abs(z)) * wp.where(xo >= 0.0, 1.0, -1.0)
+            z = (1.0 - wp.abs(xo)) * wp.where(z >= 0.0, 1.0, -1.0)
+        return wp.vec3(0.0, 0.5 * (x + 1.0), 0.5 * (z + 1.0))
+
+    @wp.func
+    def octahedral_density(face: int, u: float, v: float):
+        # The point P on the octahedron |x|+|y|+|z| = 1 projects to d = P/|P|; per unit (x, z) area
+        # d(omega) = 1 / |P|^3 (face normal . P = 1/sqrt3 cancels the sqrt3 area scale), and
+        # |P| = 1 / |d|_1.  dx dz = 4 du dv.
+        d = octahedral_to_dir(face, u, v)
+        n1 = wp.abs(d[0]) + wp.abs(d[1]) + wp.abs(d[2])
+        return 4.0 * n1 * n1 * n1
+
+    return Kernels(octahedral_to_dir, octahedral_from_dir, octahedral_density, one_inside, {})
+
+
 LAYOUT = register(
     Layout(
         "octahedral",
+        kernels=kernels,
         faces=1,
         face_shape=lambda size: (size, size),
         texel_solid_angle=texel_solid_angle,

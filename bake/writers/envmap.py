@@ -16,10 +16,11 @@ import numpy as np
 
 from bake.envmap import EnvMap
 from bake.errors import BakeError
+from bake import layouts
 from bake.layouts import cube
 from bake.writers.image import fit_pixels, pixel_type, write_image
 
-TARGETS = ("latlong", "cube", "hcross", "vcross", "hstrip", "vstrip", "faces", "sphere", "angular", "paraboloid", "octahedral")
+TARGETS = layouts.forms()  # --to values: every layout, the cube's packings, faces
 
 
 def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, overrange="error"):
@@ -42,7 +43,7 @@ def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, ove
         return [path]
     if env.layout == "paraboloid":
         if "{face}" in path:
-            return _per_face(path, data, ("front", "back"), attrs, opts)
+            return _per_face(path, data, layouts.get("paraboloid").face_names, attrs, opts)
         write_image(path, np.concatenate([data[0], data[1]], axis=1), attrs=attrs, **opts)
         return [path]
     if "{face}" in path:

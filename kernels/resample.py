@@ -49,6 +49,20 @@ box filters only (the mean radiance changes by < 0.1%) while everything else kee
 variance-matched filter.
 
 Also the border fill of a padded chain level (`make_fill`) and plain per-direction lookups.
+
+What the fast path is closest to: an elliptical-weighted-average footprint filter (EWA: Greene &
+Heckbert 1986; Heckbert 1989) approximated the way Feline does it (McCormack et al. 1999): a few
+trilinear probes along the footprint's major axis on a mip level chosen by its minor axis, here
+with a box (not a Gaussian) footprint, the parallelogram from the texel's four mapped corners
+instead of the Jacobian at its centre, and the probes' count and spacing from variance matching.
+The exact path is a supersampled box filter on the sphere, weighted by solid angle.
+
+References:
+  N. Greene, P. Heckbert, "Creating Raster Omnimax Images from Multiple Perspective Views Using
+    the Elliptical Weighted Average Filter", IEEE CG&A 6(6), 1986.
+  P. Heckbert, "Fundamentals of Texture Mapping and Image Warping", MSc thesis, UC Berkeley, 1989.
+  J. McCormack, R. Perry, K. Farkas, N. Jouppi, "Feline: Fast Elliptical Lines for Anisotropic
+    Texture Mapping", SIGGRAPH 1999.
 """
 
 import warp as wp

@@ -12,7 +12,7 @@ source is never read when the object exists) and checks it when warp is initiali
 whose files no longer match is removed, so warp compiles it again. See `check_kernel_cache`.
 
 A CPU launch runs on one thread but releases the GIL, so `launch_split` cuts a launch into
-contiguous index ranges, one Python thread per range (warp-cpu-notes.md: 1.9x on 2 cores).
+contiguous index ranges, one Python thread per range (measured 1.9x on 2 cores; docs/references.md).
 Every output element is written by exactly one thread, so the result does not depend on the
 thread count.
 """

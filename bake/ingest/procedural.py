@@ -27,8 +27,6 @@ an even integer >= 2 (a lat-long is twice as wide as it is high); unknown or rep
 refused. The rendering then passes the non-finite check files pass (bake.ingest.apply_policy).
 """
 
-import functools
-import hashlib
 import io
 import os
 import re
@@ -318,23 +316,31 @@ TRAILER_MAGIC = b"bake-crc32:"
 _TRAILER_BYTES = len(TRAILER_MAGIC) + 4
 
 
-def _cache_file(spec, size):
-    """Where a rendering of (spec, size) is kept: keyed by this file's source too, so editing a
-    generator never serves an old rendering. None when caching is off (BAKE_PROCEDURAL_CACHE=0)."""
+CACHE_BYTES = 1 << 30  # least recently used renderings are removed beyond this (bake.cache.Store)
+CODE_ROOTS = (__name__,)  # what renders (its import closure, bake.codeversion, is part of the key)
+
+
+def _store():
+    from bake.cache import Store
     from bake.runtime import cache_dir
 
+    return Store(cache_dir() / "procedural", ".npy", CACHE_BYTES)
+
+
+def _cache_file(spec, size):
+    """Where a rendering of (spec, size) is kept (bake.cache.Store): keyed by the import closure of
+    this module too, so editing a generator (or anything it runs) never serves an old rendering.
+    None when caching is off (BAKE_PROCEDURAL_CACHE=0)."""
     if os.environ.get("BAKE_PROCEDURAL_CACHE", "1") == "0":
         return None
-    h = hashlib.sha256(_source())
-    h.update(f"\0{spec}\0{size}".encode())
-    return cache_dir() / "procedural" / f"{h.hexdigest()[:32]}.npy"
+    return _store().path(_source(), (spec, size))
 
 
-@functools.lru_cache(maxsize=1)
 def _source():
-    """This file's bytes (the cache key's first part), read once per process."""
-    with open(__file__, "rb") as f:
-        return f.read()
+    """The code part of the key: bake.codeversion over CODE_ROOTS (computed once per process)."""
+    from bake.codeversion import code_version
+
+    return code_version(CODE_ROOTS)
 
 
 def _digest(path, payload):
@@ -351,6 +357,9 @@ def _cached(path, size):
                 return None
     except OSError:  # absent (or unreadable): render again
         return None
+    from bake.cache import used
+
+    used(path)  # most recently used (the store's bound removes the oldest first)
     n = len(raw) - _TRAILER_BYTES
     if n <= 0 or raw[n : n + len(TRAILER_MAGIC)] != TRAILER_MAGIC:
         return None
@@ -372,14 +381,11 @@ def _cached(path, size):
 
 
 def _keep(path, data):
-    from bake.fileio import write_bytes
-
     buf = io.BytesIO()
     np.save(buf, data, allow_pickle=False)
     payload = buf.getvalue()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_bytes(path, payload + TRAILER_MAGIC + _digest(path, payload))
+        _store().publish(path, [payload, TRAILER_MAGIC, _digest(path, payload)])
     except OSError:  # a read-only cache is not an error: the next run renders again
         pass
 
@@ -387,7 +393,7 @@ def _keep(path, data):
 def _check_rendered(data, where):
     """A generator given valid parameters never makes a NaN, infinite or negative texel; if one
     ever did, the input gate's own policy check refuses it (never written, never kept)."""
-    from bake.ingest import apply_policy
+    from bake.ingest.policy import apply_policy
 
     apply_policy(data.reshape(-1, data.shape[-2], 3), "error", where)
 

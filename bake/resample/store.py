@@ -6,15 +6,19 @@ sizes again and again, one process each: what is computed once is read back from
 `$BAKE_CACHE_DIR/plans` (a 512 cube's plan in ~8 ms, against ~50 ms to compute it on two cores;
 a 2048x1024 chain's level weights in ~3 ms against ~20 ms).
 
-An entry is a set of named numpy arrays under a key. The file name hashes the key with what the
-numbers come from: the source of the code that computes them, the warp version and this CPU's
-feature flags (warp compiles for the host CPU, and a table made elsewhere could differ in its
-last bits). A file holds a header line (JSON: format, key, each array's name, dtype and shape),
-the arrays' bytes and a CRC-32 of them; it is written to a temporary file and renamed, read only
-when its names, dtypes, shapes and checksum agree with what the caller expects (anything else
-is computed again), and the folder is kept under STORE_BYTES by removing the least recently used
-files. `BAKE_PLAN_CACHE=0` turns it off. Nothing that goes wrong here is an error: the tables
-can always be computed instead.
+An entry is a set of named numpy arrays under a key, kept with the cache library (bake/cache.py:
+a Store of files): its name hashes the key with what the numbers come from -- the import closure
+of the code that computes them (bake.codeversion over CODE_ROOTS, warp's version included) and
+this CPU's feature flags (warp compiles for the host CPU, and a table made elsewhere could differ
+in its last bits). It is published by a temporary file and a rename and the folder is kept under
+STORE_BYTES, least recently used first (bake.cache.Store). A file holds a header line (JSON:
+format, key, each array's name, dtype and shape), the arrays' bytes and a CRC-32 of the header
+and the arrays; it is read only when its names, dtypes, shapes and checksum agree with what the
+caller expects (anything else is computed again). The format stays a specialised file rather than
+an EntryCache folder because the arrays are memory-mapped in place from it (np.memmap: no copy,
+the page cache serves them) and it must be checked in a few ms: a folder, its info.json and a
+sha256 per file would cost several times the 3-8 ms a read takes. `BAKE_PLAN_CACHE=0` turns it
+off. Nothing that goes wrong here is an error: the tables can always be computed instead.
 """
 
 import functools
@@ -28,13 +32,14 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.cache import crc32, used
+
 log = logging.getLogger("bake.plans")
 
-FORMAT = "bake-tables-1"
+FORMAT = "bake-tables-2"  # 2: the CRC-32 covers the header line too
 STORE_BYTES = 1 << 30
 MIN_TEXELS = 1 << 16  # smaller tables are computed faster than a file is read
-SOURCES = ("kernels/resample.py", "kernels/layouts.py", "kernels/chain.py", "resample/chain.py", "resample/__init__.py",
-           "layouts/*.py")
+CODE_ROOTS = ("bake.resample", "bake.resample.chain")  # what computes the tables (bake.codeversion)
 
 
 def enabled() -> bool:
@@ -49,20 +54,12 @@ def directory() -> Path:
 
 @functools.lru_cache(maxsize=1)
 def _fingerprint() -> bytes:
-    """What the tables' bits depend on besides their keys: the code, warp, the host CPU."""
-    import warp
-
-    import bake
-    from bake import kernels
+    """What the tables' bits depend on besides their keys: the code (the import closure of
+    CODE_ROOTS, bake.codeversion; warp's version is part of it), the host CPU."""
+    from bake.codeversion import code_version
 
     h = hashlib.sha256(FORMAT.encode())
-    roots = {"kernels": Path(kernels.__file__).parent, "bake": Path(bake.__file__).parent}
-    for name in SOURCES:
-        root, rel = (roots["kernels"], name[len("kernels/"):]) if name.startswith("kernels/") else (roots["bake"], name)
-        for path in sorted(root.glob(rel)):
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
-    h.update(warp.config.version.encode())
+    h.update(code_version(CODE_ROOTS).encode())
     try:
         with open("/proc/cpuinfo") as f:
             flags = next((line for line in f if line.startswith("flags")), "")
@@ -74,10 +71,14 @@ def _fingerprint() -> bytes:
     return h.digest()
 
 
+def _store():
+    from bake.cache import Store
+
+    return Store(directory(), ".tables", STORE_BYTES)
+
+
 def path_for(key) -> Path:
-    h = hashlib.sha256(_fingerprint())
-    h.update(repr(key).encode())
-    return directory() / f"{h.hexdigest()[:32]}.tables"
+    return _store().path(_fingerprint(), key)
 
 
 def load(key, expect):
@@ -110,7 +111,7 @@ def _load(path, key, expect):
         if [name for name, _, _ in listed] != list(expect):
             return None
         size = os.fstat(f.fileno()).st_size
-        out, crc, offset = {}, 0, len(line)
+        out, crc, offset = {}, zlib.crc32(line), len(line)
         for name, dtype, shape in listed:
             want_dtype, want_shape = expect[name]
             if np.dtype(dtype) != np.dtype(want_dtype) or len(shape) != len(want_shape):
@@ -129,7 +130,7 @@ def _load(path, key, expect):
         f.seek(offset)
         if f.read() != crc.to_bytes(4, "little"):
             return None
-    os.utime(path)  # most recently used
+    used(path)  # most recently used
     return out
 
 
@@ -157,23 +158,11 @@ def keep(key, arrays):
 
 
 def _keep(key, arrays):
-    from bake.fileio import atomic_path
-
     parts = [(name, np.ascontiguousarray(a)) for name, a in arrays.items()]
-    crc = 0
-    for _, a in parts:
-        crc = zlib.crc32(a, crc)
     head = {"format": FORMAT, "key": repr(key), "arrays": [[name, a.dtype.str, list(a.shape)] for name, a in parts]}
-    path = path_for(key)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # renamed into place when complete (a cache file needs no fsync: a damaged one fails its
-    # checksum and is computed again)
-    with atomic_path(path, suffix=".tmp") as tmp, open(tmp, "wb") as f:
-        f.write(json.dumps(head).encode() + b"\n")
-        for _, a in parts:
-            f.write(a.data)
-        f.write(crc.to_bytes(4, "little"))
-    _trim(path.parent)
+    line = json.dumps(head).encode() + b"\n"
+    crc = crc32(line, *(a for _, a in parts))
+    _store().publish(path_for(key), [line, *(a.data for _, a in parts), crc.to_bytes(4, "little")])
 
 
 _writers = []
@@ -203,20 +192,6 @@ def wait():
 
 def _trim(folder: Path, budget=None):
     """Remove the least recently used files until the folder holds at most `budget` bytes."""
-    budget = STORE_BYTES if budget is None else budget
-    files = []
-    for p in folder.glob("*.tables"):
-        try:
-            st = p.stat()
-        except OSError:
-            continue
-        files.append((st.st_mtime, st.st_size, p))
-    total = sum(s for _, s, _ in files)
-    for _, size, p in sorted(files, key=lambda t: t[0]):
-        if total <= budget:
-            break
-        try:
-            p.unlink()
-            total -= size
-        except OSError:
-            pass
+    from bake.cache import Store
+
+    Store(folder, ".tables", STORE_BYTES).trim(budget)

@@ -194,6 +194,58 @@ def remove_live():
     return n
 
 
+# ------------------------------------------------------------------ inputs no write may replace
+_protected = {}  # resolved path -> (st_dev, st_ino) of every input read inside a guard
+_depth = [0]
+
+
+def file_id(path):
+    """(st_dev, st_ino) of `path`, or None when it does not exist."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino)
+
+
+@contextlib.contextmanager
+def guard():
+    """While active (a CLI command, a config run; re-entrant), every input read is protected from
+    being written over; leaving the outermost guard forgets them, so one long-lived process may
+    run independent requests (and library callers outside a guard are not restricted)."""
+    with _lock:
+        _depth[0] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _depth[0] -= 1
+            if _depth[0] == 0:
+                _protected.clear()
+
+
+def protect(path):
+    """Register a file read as an input: nothing in this process may be written over it."""
+    if not _depth[0]:
+        return
+    ident = file_id(path)
+    with _lock:
+        _protected[os.path.realpath(os.path.abspath(str(path)))] = ident
+
+
+def protected(path):
+    """The input `path` would overwrite (by resolved path or inode), or None."""
+    if not _protected:
+        return None
+    key = os.path.realpath(os.path.abspath(str(path)))
+    ident = file_id(path)
+    with _lock:
+        for p, i in _protected.items():
+            if p == key or (ident is not None and i == ident):
+                return p
+    return None
+
+
 def check_writable(path):
     """Fail early, before any work, when `path` cannot be written (missing or read-only folder)."""
     _check_dir(Path(str(path).replace("{face}", "x").replace("{level}", "0")))
@@ -203,15 +255,15 @@ def _check_dir(path: Path):
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise BakeError(path, f"output folder {parent} does not exist (expected an existing folder)")
-    if not os.access(parent, os.W_OK):
+    if not parent.is_dir():
+        raise BakeError(path, f"{parent} is not a folder (expected an existing folder)")
+    if not os.access(parent, os.W_OK | os.X_OK):
         raise BakeError(path, f"output folder {parent} is not writable")
 
 
 def _new_temp(path: Path, suffix):
     """Create (O_EXCL) and register a temporary beside `path`; returns its path. Refuses a target
     that this process has read as an input (bake.gates.outputs.protect), whatever wrote it."""
-    from bake.gates.outputs import protected
-
     hit = protected(path)
     if hit is not None:
         raise BakeError(path, f"would overwrite the input {hit} (expected an output that is not an input)")
@@ -294,6 +346,15 @@ def write_bytes(path, data: bytes):
 
 def write_text(path, text: str):
     write_bytes(path, text.encode("utf-8"))
+
+
+def write_output(path, data: bytes):
+    """`write_bytes` for a product's file: an OSError (disk full, permissions, a path too long)
+    becomes one BakeError naming the file."""
+    try:
+        write_bytes(path, data)
+    except OSError as exc:
+        raise BakeError(path, f"cannot write: {exc.strerror or exc} (no partial file was left)") from exc
 
 
 class FileSet:

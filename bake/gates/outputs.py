@@ -12,35 +12,23 @@ rename anything over a protected file: the last line of defence for side files (
 map beside its JSON, a per-level file) that no validation listed.
 """
 
-import contextlib
 import os
-import threading
 from pathlib import Path
 
+from bake import fileio
 from bake.errors import BakeError
 
 MAX_LEVELS = 20  # {level} expands to at most this many levels (a 2^19 map)
-
-_protected = {}
-_lock = threading.Lock()
 
 
 def resolved(path):
     return os.path.realpath(os.path.abspath(str(path)))
 
 
-def _ident(path):
-    try:
-        st = os.stat(path)
-    except OSError:
-        return None
-    return (st.st_dev, st.st_ino)
-
-
 def same_file(a, b):
     if resolved(a) == resolved(b):
         return True
-    ia, ib = _ident(a), _ident(b)
+    ia, ib = fileio.file_id(a), fileio.file_id(b)
     return ia is not None and ia == ib
 
 
@@ -89,44 +77,6 @@ def confine(rel, root, where):
     return norm
 
 
-_depth = [0]
-
-
-@contextlib.contextmanager
-def guard():
-    """While active (a CLI command, a config run; re-entrant), every input read is protected from
-    being written over; leaving the outermost guard forgets them, so one long-lived process may
-    run independent requests (and library callers outside a guard are not restricted)."""
-    with _lock:
-        _depth[0] += 1
-    try:
-        yield
-    finally:
-        with _lock:
-            _depth[0] -= 1
-            if _depth[0] == 0:
-                _protected.clear()
-
-
-def protect(path):
-    """Register a file read as an input: nothing in this process may be written over it."""
-    if not _depth[0]:
-        return
-    ident = _ident(path)
-    with _lock:
-        _protected[resolved(path)] = ident
-
-
-def protected(path):
-    """The input `path` would overwrite, or None."""
-    if not _protected:
-        return None
-    key = resolved(path)
-    ident = _ident(path)
-    with _lock:
-        for p, i in _protected.items():
-            if p == key or (ident is not None and i == ident):
-                return p
-    return None
-
-
+# The protected-input registry lives in bake.fileio (the one place every file is written), so that
+# fileio depends on no gate; these are its names in the output gate's API.
+guard, protect, protected = fileio.guard, fileio.protect, fileio.protected

@@ -12,24 +12,21 @@
   A folder, or a path with `{face}`, holds one file per face.
 """
 
-import logging
-import re
 from pathlib import Path
 
 import numpy as np
 
 from bake import layouts
 from bake.envmap import EnvMap
-from bake.errors import InputError, NonFiniteError
+from bake.errors import InputError
+from bake.ingest.policy import NONFINITE_POLICIES, apply_policy  # noqa: F401 (part of ingest's API)
 from bake.layouts import cube
 
-log = logging.getLogger("bake.ingest")
 
 OCIO_CONFIG = "ocio://cg-config-latest"
 WORKING_SPACES = {"lin_rec709": "Linear Rec.709 (sRGB)", "acescg": "ACEScg"}
 DEFAULT_FLOAT_SPACE = "Linear Rec.709 (sRGB)"
 DEFAULT_INTEGER_SPACE = "sRGB Encoded Rec.709 (sRGB)"
-NONFINITE_POLICIES = ("error", "zero", "neighbour")
 # --from values: layouts plus the cube's file packings
 FROM_CHOICES = layouts.forms()  # --from values: layouts, the cube's file packings, faces
 PARABOLOID_FACES = layouts.get("paraboloid").face_names
@@ -177,48 +174,6 @@ def _ocio(pixels, source, target, where="--colorspace"):
     return out
 
 
-def apply_policy(pixels, policy, where):
-    """Apply the non-finite/negative pixel policy; return (pixels, number of pixels changed)."""
-    bad = ~np.isfinite(pixels).all(axis=2) | (pixels < 0).any(axis=2)
-    count = int(bad.sum())
-    if count == 0:
-        return pixels, 0
-    if policy == "error":
-        y, x = map(int, np.argwhere(bad)[0])
-        raise NonFiniteError(
-            where,
-            f"{count} pixel(s) are NaN, infinite or negative, first at x={x} y={y} value={pixels[y, x].tolist()} "
-            "(expected finite non-negative radiance; --nonfinite zero|neighbour replaces them)",
-        )
-    out = pixels.copy()
-    if policy == "zero":
-        out[bad] = 0.0
-    else:  # neighbour: mean of the good pixels among the 8 neighbours, growing inwards
-        good = ~bad
-        out[bad] = 0.0
-        remaining = bad.copy()
-        for _ in range(max(pixels.shape[:2])):
-            if not remaining.any():
-                break
-            acc = np.zeros_like(out)
-            cnt = np.zeros(out.shape[:2])
-            padded = np.pad(out * good[..., None], ((1, 1), (1, 1), (0, 0)))
-            gpad = np.pad(good.astype(np.float64), 1)
-            h, w = good.shape
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    if dy or dx:
-                        acc += padded[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
-                        cnt += gpad[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
-            fix = remaining & (cnt > 0)
-            out[fix] = acc[fix] / cnt[fix][:, None]
-            good = good | fix
-            remaining = remaining & ~fix
-        out[remaining] = 0.0
-    log.warning("%s: replaced %d non-finite or negative pixel(s) (policy %s)", where, count, policy)
-    return out, count
-
-
 def detect_layout(h, w, where="input"):
     g = np.gcd(h, w)
     aspect = (w // g, h // g)
@@ -314,18 +269,3 @@ def _load_faces(spec, from_layout, nonfinite, colorspace, working):
     info["layout_detected"] = from_layout is None
     data = np.stack(faces)
     return EnvMap(layout, cube.view_to_storage(data) if layout == "cube" else data, info)
-
-
-def parse_params(text, where):
-    """'a=1,b=2,dir=0 1 0' -> {'a': '1', ...} for procedural specs."""
-    out = {}
-    if not text:
-        return out
-    for part in re.split(r"[,:]", text):
-        if not part:
-            continue
-        if "=" not in part:
-            raise InputError(where, f"parameter {part!r} has no value (expected key=value)")
-        k, v = part.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out

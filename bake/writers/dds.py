@@ -91,7 +91,7 @@ def dds_bytes(levels, *, kind="cube", fmt="rgba16f", header="dx10", overrange="e
 
 def write_dds(path, levels, *, kind="cube", fmt="rgba16f", header="dx10", overrange="error"):
     """Write a DDS file atomically; returns the list of paths written."""
-    from bake.writers.texture import write_output
+    from bake.fileio import write_output
 
     write_output(path, dds_bytes(levels, kind=kind, fmt=fmt, header=header, overrange=overrange, where=path))
     return [path]

@@ -183,7 +183,7 @@ def write_ktx2(path, levels, *, kind="cube", fmt="rgba16f", metadata=None, super
     """Write a KTX2 file atomically; returns the list of paths written."""
     data = ktx2_bytes(levels, kind=kind, fmt=fmt, metadata=metadata, supercompress=supercompress,
                       overrange=overrange, where=path)
-    from bake.writers.texture import write_output
+    from bake.fileio import write_output
 
     write_output(path, data)
     return [path]

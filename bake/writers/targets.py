@@ -165,7 +165,7 @@ def write_for_target(path, target, specular_levels, *, irradiance_sh=None, rough
     paths = write_texture(path, specular_levels, kind="cube", fmt=fmt or t.fmt, metadata=md, overrange=overrange,
                           supercompress=supercompress, **opts)
     if path.suffix.lower() == ".dds":
-        from bake.writers.texture import write_output
+        from bake.fileio import write_output
 
         side = path.with_suffix(".json")
         write_output(side, (json.dumps(md, indent=1) + "\n").encode("utf-8"))

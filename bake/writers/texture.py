@@ -22,8 +22,8 @@ import json
 import logging
 from pathlib import Path
 
-from bake.errors import BakeError, FormatError
-from bake.fileio import write_bytes
+from bake.errors import FormatError
+from bake.fileio import check_writable as check_output_folder  # noqa: F401 (the one check, by the commands' name)
 from bake.writers.packing import FORMATS, OVERRANGE_POLICIES
 
 log = logging.getLogger("bake.writers")
@@ -31,27 +31,6 @@ log = logging.getLogger("bake.writers")
 CONTAINERS = (".ktx2", ".dds", ".exr")
 
 
-def check_output_folder(path):
-    """Fail early (before any baking) when `path` cannot be written: its folder is missing, is not a
-    folder, or is not writable. The writers check again, atomically, when they write."""
-    import os
-
-    parent = Path(path).parent
-    if not parent.exists():
-        raise BakeError(path, f"output folder {parent} does not exist (expected an existing folder)")
-    if not parent.is_dir():
-        raise BakeError(path, f"{parent} is not a folder (expected an existing folder)")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise BakeError(path, f"output folder {parent} is not writable")
-
-
-def write_output(path, data):
-    """`fileio.write_bytes` (atomic: no partial file on failure) with an OSError (disk full,
-    permissions, path too long) turned into a BakeError naming the file."""
-    try:
-        write_bytes(path, data)
-    except OSError as exc:
-        raise BakeError(path, f"cannot write: {exc.strerror or exc} (no partial file was left)") from exc
 
 
 def _metadata_values(metadata):

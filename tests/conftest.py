@@ -21,3 +21,16 @@ def shared(rel):
     if not p.exists():
         pytest.skip(f"{p} not available")
     return p
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """With BAKE_REQUIRE_VALIDATORS=1 (CI), a skipped test of the independent readers is a failure:
+    CI must never pass without them having checked the files."""
+    outcome = yield
+    report = outcome.get_result()
+    if (os.environ.get("BAKE_REQUIRE_VALIDATORS") == "1" and report.skipped
+            and Path(str(item.fspath)).name == "test_validators.py"):
+        report.outcome = "failed"
+        reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.longrepr = f"skipped in CI (BAKE_REQUIRE_VALIDATORS=1), which counts as a failure: {reason}"

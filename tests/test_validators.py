@@ -23,9 +23,20 @@ from bake.writers.texture import write_texture
 VALIDATORS = Path(__file__).resolve().parents[1].parent / "shared" / "validators"
 HOME = Path(os.environ.get("VALIDATORS_HOME", Path.home() / ".cache" / "ibl-validators"))
 
+READY = HOME.is_dir() and (VALIDATORS / "validate_ktx2.sh").is_file()
+# CI sets BAKE_REQUIRE_VALIDATORS=1: there, readers that are not set up fail every test here
+# instead of skipping it (and tests/conftest.py turns any skip in this file into a failure), so a
+# green CI always means the independent readers ran.
+REQUIRED = os.environ.get("BAKE_REQUIRE_VALIDATORS") == "1"
 pytestmark = pytest.mark.skipif(
-    not HOME.is_dir() or not (VALIDATORS / "validate_ktx2.sh").is_file(),
+    not READY and not REQUIRED,
     reason=f"validators not set up ({HOME} or {VALIDATORS} missing; run .ci/validators.sh)")
+
+
+@pytest.fixture(autouse=True)
+def _validators_present():
+    if not READY:
+        pytest.fail(f"BAKE_REQUIRE_VALIDATORS=1 but the validators are not set up ({HOME} or {VALIDATORS} missing)")
 
 
 def have_ktx():

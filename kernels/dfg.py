@@ -63,7 +63,7 @@ Runtime contract: spec = f0 * A + f90 * B (single scatter); with the multiscatte
 
 import warp as wp
 
-from bake.kernels.microfacet import PI, ggx_g2_over_g1
+from bake.kernels.brdf import PI, ggx_g2_over_g1
 
 f64 = wp.float64
 

@@ -53,11 +53,10 @@ splits over threads (bake.runtime.launch_split) and is bit-identical for any thr
 
 import warp as wp
 
-from bake.kernels.microfacet import INV_PI, PI, ggx_vis_correlated
+from bake.kernels.brdf import INV_PI, PI, PI64, ggx_v
 
 vec5d = wp.types.vector(length=5, dtype=wp.float64)
 mat54d = wp.types.matrix(shape=(5, 4), dtype=wp.float64)
-PI64 = wp.constant(wp.float64(3.14159265358979323846))
 
 # Nelder-Mead knobs. The start simplex offsets each unknown by STEP (log A, log B, C, Dz are O(1));
 # a cell stops when the simplex's spread of J falls below TOL relative to |J| + ATOL (near the
@@ -123,7 +122,7 @@ def target_node(nov: float, sin_v: float, alpha: float, u: float, omu: float, ph
     nol = 2.0 * voh * cos_h - nov
     w = float(0.0)
     if nol > 0.0 and cos_h > 0.0:
-        w = 4.0 * ggx_vis_correlated(nov, nol, alpha) * nol * voh / cos_h * pmax * INV_PI
+        w = 4.0 * ggx_v(nov, nol, alpha) * nol * voh / cos_h * pmax * INV_PI
     return d, w, voh
 
 

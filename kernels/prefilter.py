@@ -37,6 +37,7 @@ Two integrators, each one kernel built per layout by a closure (the resample.py 
 
 import warp as wp
 
+from .brdf import charlie_lobe_nv, ggx_lobe_nv, lambert_lobe_nv
 from .chain import Chain, chain_trilinear
 from .layouts import FUNCS, TWO_PI
 
@@ -49,50 +50,12 @@ def _memo(key, build):
     return _cache[key]
 
 
-# ---------------------------------------------------------------------------- lobes W(c), float64
-# Constant factors are dropped (both integrators normalise by the sum of weights), which also keeps
-# the values finite for alpha as small as 1e-4 (GGX peak ~ 1/alpha^4 would otherwise be 1e16/pi).
-@wp.func
-def ggx_lobe(c: wp.float64, alpha: wp.float64):
-    # D_GGX(h) = alpha^2 / (pi ((n.h)^2 (alpha^2 - 1) + 1)^2), (n.h)^2 = (1 + c)/2
-    a2 = alpha * alpha
-    t = wp.float64(0.5) * (wp.float64(1.0) + c) * (a2 - wp.float64(1.0)) + wp.float64(1.0)
-    return c * a2 / (t * t)
-
-
-@wp.func
-def charlie_lobe(c: wp.float64, alpha: wp.float64):
-    # D_Charlie(h) ~ sin^2(theta_h)^(1/(2 alpha)), sin^2(theta_h) = (1 - c)/2; the 2^(-1/(2 alpha))
-    # is dropped: it underflows float64 for alpha < 1e-3 and cancels in the ratio anyway.
-    return c * wp.pow(wp.max(wp.float64(1.0) - c, wp.float64(0.0)), wp.float64(0.5) / alpha)
-
-
-@wp.func
-def lambert_lobe(c: wp.float64, alpha: wp.float64):
-    return c
-
-
-LOBES = {"ggx": ggx_lobe, "charlie": charlie_lobe, "lambert": lambert_lobe}
-
-
-@wp.func
-def ggx_lobe32(c: float, alpha: float):
-    a2 = alpha * alpha
-    t = 0.5 * (1.0 + c) * (a2 - 1.0) + 1.0
-    return c * a2 / (t * t)
-
-
-@wp.func
-def charlie_lobe32(c: float, alpha: float):
-    return c * wp.pow(wp.max(1.0 - c, 0.0), 0.5 / alpha)
-
-
-@wp.func
-def lambert_lobe32(c: float, alpha: float):
-    return c
-
-
-LOBES32 = {"ggx": ggx_lobe32, "charlie": charlie_lobe32, "lambert": lambert_lobe32}
+# ---------------------------------------------------------------------------- lobes W(c)
+# The lobes are kernels/brdf.py's ggx_lobe_nv / charlie_lobe_nv / lambert_lobe_nv, generic over
+# float32 (the filtered kernel's point lights) and float64 (the exact kernel). Constant factors are
+# dropped (both integrators normalise by the sum of weights; bake.products.specular.lobe_norm
+# integrates the same forms).
+LOBES = {"ggx": ggx_lobe_nv, "charlie": charlie_lobe_nv, "lambert": lambert_lobe_nv}
 
 
 # ---------------------------------------------------------------------------- tangent frames
@@ -209,7 +172,7 @@ def make_filtered(lobe: str, layout: str, taps: str = "bilinear", per_texel_lod:
 
     def build():
         to_dir, from_dir = FUNCS[layout][0], FUNCS[layout][1]
-        lobe_w = LOBES32[lobe]
+        lobe_w = LOBES[lobe]
         lod_density = LOD_DENSITY[layout]
 
         @wp.kernel(module="unique")

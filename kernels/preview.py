@@ -17,6 +17,9 @@ per-pixel Cranley-Patterson offset, so the halves are independent):
               // pdf(l) = G1(v) max(v.h, 0) D(h) / (n.v) / (4 v.h)
               weight = f (n.l) / pdf = F(v.h) G2(v, l) / G1(v) = F (1 + Lambda_v) / (1 + Lambda_v + Lambda_l)
     diffuse   l ~ (n.l) / pi (Malley's method)        // pdf = n.l / pi
+
+The BRDF terms and both samplers are kernels/brdf.py's (ggx_d, ggx_lambda, ggx_g2,
+ggx_vndf_sample, cosine_sample).
               weight = albedo
 
 The sampled radiance is the residual of bake.products.specular.split_lights (bright texels
@@ -30,12 +33,10 @@ import warp as wp
 
 from .chain import Chain, chain_bilinear
 from .layouts import FUNCS
-from .microfacet import ggx_d
+from .brdf import PI, cosine_sample, ggx_d, ggx_g2, ggx_lambda, ggx_vndf_sample
 from .prefilter import frame_b, frame_t
 
 _cache = {}
-
-PI = wp.constant(3.14159265358979)
 
 
 def _memo(key, build):
@@ -45,36 +46,10 @@ def _memo(key, build):
 
 
 @wp.func
-def smith_lambda(c: float, alpha: float):
-    # Heitz 2014, eq. 72. The guard keeps c = 0 finite; callers only use n.w > 0.
-    c2 = wp.max(c * c, 1.0e-12)
-    return 0.5 * (wp.sqrt(1.0 + alpha * alpha * (1.0 - c2) / c2) - 1.0)
-
-
-@wp.func
 def schlick(f0: wp.vec3, voh: float):
     m = 1.0 - wp.clamp(voh, 0.0, 1.0)
     m5 = m * m * m * m * m
     return f0 + (wp.vec3(1.0, 1.0, 1.0) - f0) * m5
-
-
-@wp.func
-def sample_vndf(v: wp.vec3, alpha: float, u1: float, u2: float):
-    """Visible normal in the local frame (n = +z) for local view v (Heitz 2018, listing 1)."""
-    vh = wp.normalize(wp.vec3(alpha * v[0], alpha * v[1], v[2]))
-    lensq = vh[0] * vh[0] + vh[1] * vh[1]
-    t1 = wp.vec3(1.0, 0.0, 0.0)
-    if lensq > 0.0:
-        t1 = wp.vec3(-vh[1], vh[0], 0.0) / wp.sqrt(lensq)
-    t2 = wp.cross(vh, t1)
-    r = wp.sqrt(u1)
-    phi = 2.0 * PI * u2
-    p1 = r * wp.cos(phi)
-    p2 = r * wp.sin(phi)
-    s = 0.5 * (1.0 + vh[2])
-    p2 = (1.0 - s) * wp.sqrt(wp.max(1.0 - p1 * p1, 0.0)) + s * p2
-    nh = p1 * t1 + p2 * t2 + wp.sqrt(wp.max(1.0 - p1 * p1 - p2 * p2, 0.0)) * vh
-    return wp.normalize(wp.vec3(alpha * nh[0], alpha * nh[1], wp.max(nh[2], 0.0)))
 
 
 @wp.func
@@ -134,18 +109,18 @@ def make_brute(layout: str):
                 a0 = m
                 a1 = m
             else:
-                lam_v = smith_lambda(nov, alpha)
+                lam_v = ggx_lambda(nov, alpha)
                 sh = shifts[2 * i]
                 for k in range(half):
                     p = pts[k]
                     for s in range(2):
                         u1 = frac(p[0] + wp.where(s == 0, sh[0], sh[2]))
                         u2 = frac(p[1] + wp.where(s == 0, sh[1], sh[3]))
-                        h = sample_vndf(vl, alpha, u1, u2)
+                        h = ggx_vndf_sample(vl, alpha, u1, u2)
                         voh = wp.dot(vl, h)
                         ll = 2.0 * voh * h - vl
                         if ll[2] > 0.0:
-                            w = (1.0 + lam_v) / (1.0 + lam_v + smith_lambda(ll[2], alpha))
+                            w = (1.0 + lam_v) / (1.0 + lam_v + ggx_lambda(ll[2], alpha))
                             lw = ll[0] * t + ll[1] * b + ll[2] * n
                             src = radiance(resid, lw)
                             if lit == 0:
@@ -162,9 +137,8 @@ def make_brute(layout: str):
                     for s in range(2):
                         u1 = frac(p[0] + wp.where(s == 0, sh[0], sh[2]))
                         u2 = frac(p[1] + wp.where(s == 0, sh[1], sh[3]))
-                        rr = wp.sqrt(u1)
-                        phi = 2.0 * PI * u2
-                        lw = rr * wp.cos(phi) * t + rr * wp.sin(phi) * b + wp.sqrt(wp.max(1.0 - u1, 0.0)) * n
+                        ls = cosine_sample(u1, u2)
+                        lw = ls[0] * t + ls[1] * b + ls[2] * n
                         c = wp.cw_mul(albedo, radiance(resid, lw)) * inv
                         if s == 0:
                             a0 += c
@@ -179,8 +153,7 @@ def make_brute(layout: str):
                     f = albedo * (nol / PI)
                     if alpha > 0.0 and lit == 1:
                         h = wp.normalize(v + l)
-                        g2 = 1.0 / (1.0 + smith_lambda(nov, alpha) + smith_lambda(nol, alpha))
-                        spec = ggx_d(wp.dot(n, h), alpha) * g2 / (4.0 * wp.max(nov, 1.0e-12))
+                        spec = ggx_d(wp.dot(n, h), alpha) * ggx_g2(nov, nol, alpha) / (4.0 * wp.max(nov, 1.0e-12))
                         f = f + schlick(f0, wp.dot(v, h)) * spec
                     pl += wp.cw_mul(f, lrad[j])
             out0[i] = a0 + pl

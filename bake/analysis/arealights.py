@@ -46,11 +46,9 @@ import time
 
 import numpy as np
 
-from bake.brdf import roughness_to_alpha
+from bake.brdf import PI, cosine_sample, ggx_d, ggx_g1, ggx_v, ggx_vndf_sample, hammersley, roughness_to_alpha
 from bake.analysis.lut import read_bilinear
-from bake.products.specular import hammersley
 
-PI = np.pi
 # GGX width floor: the roughness axis of the configurations starts at 0.03 (alpha 9e-4), so this only
 # guards alpha = 0 passed by a caller (D is a delta there).
 ALPHA_MIN = 1e-5
@@ -107,27 +105,7 @@ def mirror_dir(nov):
 
 
 # ============================================================================ BRDF (GGX, F = 1)
-
-
-def ggx_d(cos_h, alpha):
-    """GGX NDF (Walter et al. 2007 eq. 33), per steradian of h."""
-    a2 = alpha * alpha
-    t = cos_h * cos_h * (a2 - 1.0) + 1.0
-    return a2 / (PI * t * t)
-
-
-def ggx_g1(nov, alpha):
-    """Smith G1 (Heitz 2014 eq. 72)."""
-    a2 = alpha * alpha
-    return 2.0 * nov / (nov + np.sqrt(a2 + (1.0 - a2) * nov * nov))
-
-
-def ggx_vis(nov, nol, alpha):
-    """V = G2 / (4 n.v n.l), height-correlated G2 (Heitz 2014 eq. 99), division-free form."""
-    a2 = alpha * alpha
-    sv = np.sqrt(nov * nov * (1.0 - a2) + a2)
-    sl = np.sqrt(nol * nol * (1.0 - a2) + a2)
-    return 0.5 / (nol * sv + nov * sl)
+# The terms (D, G1, V) and the samplers are bake.brdf's; these compose them for the study.
 
 
 def ggx_fcos(v, l, alpha):
@@ -139,7 +117,7 @@ def ggx_fcos(v, l, alpha):
     ok = (nol > 0.0) & (hn > 0.0)
     cos_h = np.where(ok, h[..., 2] / np.where(hn > 0.0, hn, 1.0), 1.0)
     nl = np.where(ok, nol, 1.0)
-    return np.where(ok, ggx_d(cos_h, alpha) * ggx_vis(nov, nl, alpha) * nl, 0.0)
+    return np.where(ok, ggx_d(cos_h, alpha) * ggx_v(nov, nl, alpha) * nl, 0.0)
 
 
 def ggx_pdf_l(v, l, alpha):
@@ -155,29 +133,9 @@ def ggx_pdf_l(v, l, alpha):
 
 
 def sample_ggx_vndf(v, alpha, u1, u2):
-    """l = reflect(-v, h), h from the visible normals of v (Heitz 2018, listing 1)."""
-    a = alpha
-    vh = normalize(np.stack([a * v[..., 0], a * v[..., 1], v[..., 2]], axis=-1))
-    lensq = vh[..., 0] ** 2 + vh[..., 1] ** 2
-    inv = np.where(lensq > 0.0, 1.0 / np.sqrt(np.where(lensq > 0.0, lensq, 1.0)), 0.0)
-    T1 = np.where((lensq > 0.0)[..., None], np.stack([-vh[..., 1] * inv, vh[..., 0] * inv, 0.0 * inv], axis=-1),
-                  np.array([1.0, 0.0, 0.0]))
-    T2 = np.cross(vh, T1)
-    r = np.sqrt(u1)
-    phi = 2.0 * PI * u2
-    t1 = r * np.cos(phi)
-    t2 = r * np.sin(phi)
-    s = 0.5 * (1.0 + vh[..., 2])
-    t2 = (1.0 - s) * np.sqrt(np.maximum(1.0 - t1 * t1, 0.0)) + s * t2
-    nh = t1[..., None] * T1 + t2[..., None] * T2 + np.sqrt(np.maximum(1.0 - t1 * t1 - t2 * t2, 0.0))[..., None] * vh
-    h = normalize(np.stack([a * nh[..., 0], a * nh[..., 1], np.maximum(nh[..., 2], 0.0)], axis=-1))
+    """l = reflect(-v, h), h from the visible normals of v (bake.brdf.ggx_vndf_sample, Heitz 2018)."""
+    h = ggx_vndf_sample(v, alpha, u1, u2)
     return 2.0 * dot(v, h)[..., None] * h - v
-
-
-def sample_cosine(u1, u2):
-    r = np.sqrt(u1)
-    phi = 2.0 * PI * u2
-    return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(1.0 - u1, 0.0))], axis=-1)
 
 
 # ============================================================================ closed forms
@@ -451,7 +409,7 @@ def integrand(brdf, v, alpha, l):
 
 def brdf_sample(brdf, v, alpha, u0, u1):
     if brdf == "lambert":
-        l = sample_cosine(u0, u1)
+        l = cosine_sample(u0, u1)
         return l, l[..., 2] / PI
     l = sample_ggx_vndf(v, alpha, u0, u1)
     return l, ggx_pdf_l(v, l, alpha)

@@ -64,7 +64,7 @@ from bake.brdf import roughness_to_alpha
 from bake.envmap import EnvMap
 from bake.errors import ConfigError
 from bake.analysis.lut import read_bilinear as sample_dfg  # texel centres, clamp-to-edge: (table, n.v, roughness)
-from bake.products.specular import hammersley
+from bake.brdf import hammersley
 
 DEFAULT_SIZE = 48  # sphere cell side in pixels
 DEFAULT_COLUMNS = 8

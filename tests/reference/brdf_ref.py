@@ -50,6 +50,44 @@ def neubelt_v(nov, nol):
     return 1.0 / (4.0 * (nol + nov - nol * nov))
 
 
+def ggx_lambda(cos_w, alpha):
+    """Smith Lambda for GGX from its definition in tan(theta) (Heitz 2014 eq. 72):
+    (-1 + sqrt(1 + alpha^2 tan^2 theta)) / 2."""
+    tan2 = (1.0 - cos_w * cos_w) / (cos_w * cos_w)
+    return 0.5 * (-1.0 + np.sqrt(1.0 + alpha * alpha * tan2))
+
+
+def ggx_g1(cos_w, alpha):
+    """Smith G1 = 1 / (1 + Lambda) (Heitz 2014 eq. 43)."""
+    return 1.0 / (1.0 + ggx_lambda(cos_w, alpha))
+
+
+# --------------------------------------------------------------------------- sampling densities
+# Each a density w.r.t. solid angle of h (or w) on the unit sphere, 0 below the surface, written
+# from the papers' definitions (not from the samplers, which these test).
+
+
+def ggx_vndf_pdf(v, h, alpha):
+    """Visible normals of v: D_v(h) = G1(v) max(v.h, 0) D(h) / (n.v) (Heitz 2018 eq. 3)."""
+    voh = np.maximum(np.sum(v * h, axis=-1), 0.0)
+    return np.where(h[..., 2] > 0.0, ggx_g1(v[..., 2], alpha) * voh * ggx_d(h[..., 2], alpha) / v[..., 2], 0.0)
+
+
+def ggx_dcos_pdf(h, alpha):
+    """D(h) (n.h): the density that int D (n.h) dh = 1 makes one."""
+    return np.where(h[..., 2] > 0.0, ggx_d(h[..., 2], alpha) * h[..., 2], 0.0)
+
+
+def charlie_dcos_pdf(h, alpha):
+    """D_charlie(h) (n.h)."""
+    return np.where(h[..., 2] > 0.0, charlie_d(h[..., 2], alpha) * h[..., 2], 0.0)
+
+
+def cosine_pdf(w):
+    """The cosine lobe, max(n.w, 0) / pi."""
+    return np.maximum(w[..., 2], 0.0) / np.pi
+
+
 def ggx_brdf_cos(v, l, alpha):
     """f(v, l) * cos(theta_l) of GGX with height-correlated Smith, no Fresnel; 0 below the horizon.
     v, l: (..., 3) unit vectors in the local frame (n = +z)."""

@@ -6,7 +6,7 @@ Pipeline (what `prefilter` does):
      the input has that much detail (a mip-0 sized copy would blur the narrow lobes of mip 1);
   2. its padded, solid-angle-weighted, seam-continuous mip chain (bake/resample/chain.py);
   3. per output level l: perceptual roughness r_l from the selected mip <-> roughness mapping,
-     alpha_l = roughness_to_alpha(r_l) (bake/brdf.py, alpha = r^2), then
+     alpha_l = roughness_to_alpha(r_l) (bake/brdf/__init__.py, alpha = r^2), then
        GGX mip 0        the mirror: the working source resampled to the output size;
        other levels     filtered importance sampling with a per-roughness sample table
                         (kernels/prefilter.py), or the exact convolution (`quality="reference"`).
@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bake import layouts, runtime
-from bake.brdf import roughness_to_alpha
+from bake.brdf import charlie_lobe_nv, ggx_d, ggx_dcos_cos2, ggx_lobe_nv, hammersley, radical_inverse_2, roughness_to_alpha  # noqa: F401
 from bake.envmap import EnvMap
 from bake.errors import BakeError, ConfigError
 
@@ -145,35 +145,14 @@ def roughness_lod(roughness, levels: int, mapping: str = "linear"):
 
 
 # ---------------------------------------------------------------------------- sample tables
-def hammersley(n):
-    """The n-point Hammersley set as two float64 arrays: ((k + 1/2) / n, radical_inverse_2(k))."""
-    k = np.arange(n)
-    return (k + 0.5) / n, radical_inverse_2(k)
-
-
-def radical_inverse_2(k):
-    """Van der Corput radical inverse in base 2 of integer array k (float64 in [0, 1))."""
-    k = np.asarray(k, dtype=np.uint64)
-    out = np.zeros(k.shape, dtype=np.float64)
-    scale = 0.5
-    while np.any(k):
-        out += (k & np.uint64(1)) * scale
-        k = k >> np.uint64(1)
-        scale *= 0.5
-    return out
-
-
 def lobe_weight(lobe, c, alpha):
-    """W(c), c = n.l, up to a constant factor (the same forms as kernels/prefilter.py)."""
+    """W(c), c = n.l, up to a constant factor: bake.brdf's lobes (kernels/brdf.py's in the kernels)."""
     c = np.asarray(c, dtype=np.float64)
     pos = c > 0.0
     if lobe == "ggx":
-        a2 = alpha * alpha
-        t = 0.5 * (1.0 + c) * (a2 - 1.0) + 1.0
-        w = c * a2 / (t * t)
+        w = ggx_lobe_nv(c, alpha)
     elif lobe == "charlie":
-        with np.errstate(divide="ignore"):
-            w = c * np.exp(np.log(np.maximum(1.0 - c, 0.0)) * (0.5 / alpha))
+        w = charlie_lobe_nv(c, alpha)
     elif lobe == "lambert":
         w = c
     else:
@@ -240,13 +219,13 @@ def sample_table(lobe, alpha, count, src_texels, sampler=None, lod_bias=LOD_BIAS
             raise ConfigError("sampler", f"the karis sampler samples GGX half vectors, not {lobe}")
         a2 = alpha * alpha
         xi = (k + 0.5) / count / (1.0 + a2)  # n.l > 0  <=>  cos^2 theta_h > 1/2  <=>  xi < 1/(1 + a2)
-        cos2 = (1.0 - xi) / (1.0 + (a2 - 1.0) * xi)
+        cos2 = ggx_dcos_cos2(xi, alpha)
         cos_h = np.sqrt(cos2)
         sin_h = np.sqrt(np.maximum(1.0 - cos2, 0.0))
         # l = 2 (n.h) h - n
         lz = 2.0 * cos2 - 1.0
         lr = 2.0 * cos_h * sin_h
-        d = a2 / (np.pi * (cos2 * (a2 - 1.0) + 1.0) ** 2)
+        d = ggx_d(cos_h, alpha)
         pdf = d / 4.0  # pdf(l) = D (n.h) / (4 v.h), n = v
         kept = 1.0 / (1.0 + a2)  # probability mass of the stratified part
         omega_s = kept / (count * pdf)

@@ -407,7 +407,7 @@ def test_run_json_log_lines(tmp_path):
 def test_ltc_missing_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "bake.products.ltc", None)  # import fails as if the file were absent
     d = tiny(products={"ltc": {"type": "ltc", "size": 8, "output": "ltc.json"}}, outputs={})
-    with pytest.raises(ConfigError, match=r"products\.ltc: LTC tables are not available in this build"):
+    with pytest.raises(ConfigError, match=r"products\.ltc: product .ltc. is not available in this build"):
         load(tmp_path, d)
 
 

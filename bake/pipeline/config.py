@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bake.errors import ConfigError
+from bake.products import option_check
 
-SCHEMA_PATH = Path(__file__).with_name("schema") / "config.schema.json"
+SCHEMA_PATH = Path(__file__).with_name("schema") / "config.schema.json"  # the committed copy of schema()
 
 # Quality presets: what `quality = ...` means for each product that has a cost/accuracy knob.
 # specular: bake.products.specular.QUALITY names; dfg: integrand evaluations per texel (Gauss-Legendre).
@@ -37,26 +38,37 @@ QUALITY_PRESETS = {
 }
 DEFAULT_QUALITY = "production"
 
-# Defaults filled into every product (the schema documents them; the cache keys on the filled values,
-# so `size = 128` written out and left to default hash the same).
+# Defaults filled into every product come from its Settings dataclass (bake.products); the cache keys
+# on the filled values, so `size = 128` written out and left to default hash the same.
 # `overrange` (and `format`, when given) belong to the product's write node, not to its cache entry
 # (bake.pipeline.graph.build): the range policy of the writers, bake.writers.packing.fit_range.
-DEFAULTS = {
-    "convert": {"overrange": "error"},
-    "specular": {"layout": "cube", "lobe": "ggx", "min_size": 1, "mapping": "linear", "first_mip": 0,
-                 "overrange": "error"},
-    "irradiance": {"bases": ["sh2"], "window": "none", "frame": "yup", "normal": [0.0, 0.0, 1.0], "size": 32,
-                   "report": True, "overrange": "error"},
-    "dfg": {"size": 128, "kind": "all"},
-    "ltc": {"size": 64},
-}
+def defaults():
+    """{product type: its filled defaults}, from the registry."""
+    from bake import products
+
+    return {name: p.defaults() for name, p in products.registry().items()}
+
+
+def __getattr__(name):  # DEFAULTS / ENV_PRODUCTS: derived from the registry on first use
+    from bake import products
+
+    if name == "DEFAULTS":
+        return defaults()
+    if name == "ENV_PRODUCTS":  # products that read a source
+        return tuple(n for n, p in products.registry().items() if p.reads_source)
+    raise AttributeError(name)
+
+
 SOURCE_DEFAULTS = {"nonfinite": "error", "working_space": "lin_rec709"}
-ENV_PRODUCTS = ("convert", "specular", "irradiance")  # products that read a source
 
 
 @functools.cache
 def schema():
-    return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+    """The JSON Schema every config is validated against, generated from the product registry
+    (bake.pipeline.schema.generate; config.schema.json is its committed copy)."""
+    from bake.pipeline.schema import generate
+
+    return generate()
 
 
 @dataclass
@@ -101,6 +113,7 @@ def from_dict(data, path="config", output_dir=None, source_override=None) -> Con
     path = Path(path)
     data = copy.deepcopy(data)
     refuse_nonfinite(data, path)
+    refuse_unavailable(data, path)
     validate_schema(data, path)
     if source_override is not None:
         if len(data["sources"]) != 1:
@@ -138,15 +151,13 @@ def from_dict(data, path="config", output_dir=None, source_override=None) -> Con
     else:
         raise ConfigError(path, "nothing to bake (expected a [products.NAME] table, an [outputs.NAME] table, or a [scene])")
 
+    from bake import products as registry
+
+    kinds = registry.registry()
     resolved = {}
     for pname, p in products.items():
-        p = {**DEFAULTS[p["type"]], **p}
-        if p["type"] == "specular":
-            p.setdefault("quality", QUALITY_PRESETS[quality]["specular"])
-        if p["type"] == "dfg":
-            q = p.pop("quality", quality)
-            p.setdefault("samples", QUALITY_PRESETS[q]["dfg_samples"])
-        resolved[pname] = p
+        kind = kinds[p["type"]]
+        resolved[pname] = kind.resolve({**kind.defaults(), **p}, quality, QUALITY_PRESETS)
     outputs = {k: {"intensity": 1.0, "overrange": "error", **v} for k, v in outputs.items()}
     cfg = Config(path=path, base_dir=base, name=name, quality=quality, output_dir=out,
                  manifest=general.get("manifest", "manifest.json"), sources=sources, products=resolved,
@@ -156,6 +167,19 @@ def from_dict(data, path="config", output_dir=None, source_override=None) -> Con
 
 
 # ------------------------------------------------------------------------------------ schema
+def refuse_unavailable(data, where):
+    """A product whose folder exists but does not import (a broken or partial build) is named as
+    such, not as an unknown type."""
+    from bake.products import unavailable
+
+    missing = unavailable()
+    for pname, p in (data.get("products") or {}).items():
+        kind = p.get("type") if isinstance(p, dict) else None
+        if isinstance(kind, str) and kind in missing:
+            raise ConfigError(where, f"products.{pname}: product {kind!r} is not available in this build "
+                                     f"({missing[kind]}); remove the product or update bake")
+
+
 def refuse_nonfinite(data, where, at=()):
     """TOML allows nan and inf, and a JSON Schema range test is false for NaN in both directions:
     refuse every non-finite number anywhere in a config, naming its key path."""
@@ -268,65 +292,19 @@ def check(cfg: Config):
             named = exc.where and exc.where not in (spec, source_path(cfg, spec))  # a face file, a folder entry
             where = f"{exc.where}: " if named else ("" if spec.startswith("procedural:") else f"{spec} ")
             raise ConfigError(w, f"sources.{sname}.input: {where}{exc.what}") from None
+    from bake import products as registry
+
+    kinds = registry.registry()
     for pname, p in cfg.products.items():
         key = f"products.{pname}"
-        if p["type"] in ENV_PRODUCTS and p["source"] not in cfg.sources:
+        kind = kinds[p["type"]]
+        if kind.reads_source and p["source"] not in cfg.sources:
             raise ConfigError(w, f"{key}.source: unknown source {p['source']!r} (expected one of: {', '.join(cfg.sources)})")
-        if p["type"] in ("convert", "specular"):
-            from bake.errors import BakeError
-            from bake.gates import budget
-
-            layout = _convert_layout(p["to"]) if p["type"] == "convert" else p["layout"]
-            per = budget.PER_OUTPUT_TEXEL if p["type"] == "convert" else budget.PER_SPECULAR_TEXEL
-            try:
-                budget.check_layout_size(layout, p["size"], f"{key}.size", per_texel=per)
-            except BakeError as exc:
-                raise ConfigError(w, f"{key}.size: {exc.what}") from None
-        if p["type"] == "specular":
-            from bake.products.specular import level_sizes
-
-            if p["layout"] == "octahedral" and p["size"] % 2:
-                raise ConfigError(w, f"{key}.size: octahedral maps need an even size, got {p['size']}")
-            if p["min_size"] > p["size"]:
-                raise ConfigError(w, f"{key}.min_size: {p['min_size']} is larger than the size {p['size']} (expected <= size)")
-            levels = len(level_sizes(p["size"], p["layout"], p["min_size"]))
-            if p["first_mip"] >= levels:
-                raise ConfigError(w, f"{key}.first_mip: {p['first_mip']} but the chain has {levels} levels (expected < {levels})")
-            out = p.get("output")
-            if out and "{level}" not in out and not out.lower().endswith(".exr"):
-                raise ConfigError(w, f"{key}.output: {out!r}: one file with every level needs .exr (or {{level}} in the name)")
-        if p["type"] == "irradiance":
-            from bake.products.irradiance import parse_bases
-
-            try:
-                names = parse_bases(p["bases"])
-            except ConfigError as exc:
-                raise ConfigError(w, f"{key}.bases: {exc.what}") from None
-            from bake.errors import BakeError
-            from bake.gates import budget
-            from bake.products.irradiance import MAP_BASES
-
-            for b in names:
-                if b in MAP_BASES:
-                    try:
-                        budget.check_layout_size(b, p["size"], f"{key}.size")
-                    except BakeError as exc:
-                        raise ConfigError(w, f"{key}.size: {exc.what}") from None
-        if p["type"] == "dfg":
-            from bake.products import dfg
-
-            _product_check(w, key, lambda: dfg.validate(p["size"], p["samples"], p["kind"]))
-        if p["type"] == "ltc" and ltc_available():
-            from bake.products import ltc
-
-            _product_check(w, key, lambda: ltc.validate(p["size"]))
-        if p["type"] == "ltc" and not ltc_available():
-            raise ConfigError(w, f"{key}: LTC tables are not available in this build (bake/products/ltc.py is missing "
-                                 "or has no build()); remove the product or update bake")
+        kind.validate(p, key, w, cfg)
         if "output" in p and p.get("format") and Path(p["output"]).suffix.lower() not in (".ktx2", ".dds", ".json", ".h"):
             from bake.writers.image import pixel_type
 
-            _product_check(w, key, lambda: pixel_type(p["output"], p["format"], option="format"))
+            option_check(w, key, lambda: pixel_type(p["output"], p["format"], option="format"))
     for oname, o in cfg.outputs.items():
         key = f"outputs.{oname}"
         t = get_target(o["target"])
@@ -360,37 +338,15 @@ def check(cfg: Config):
     check_outputs(cfg)
 
 
-def _convert_layout(to):
-    from bake.layouts.cube import PACKINGS
-
-    return "cube" if to in (*PACKINGS, "faces") else to
-
-
 def planned_files(cfg, key, p):
     """Every file a product or target writes, relative to the output folder (side files and
-    patterns expanded exactly as the writers expand them)."""
+    patterns expanded exactly as the product's writers expand them)."""
     out = p.get("output", p.get("path"))
-    files = [out]
-    kind = p.get("type")
-    if kind == "convert" and "{face}" in out:
-        from bake.layouts.cube import FACE_NAMES
+    if "type" not in p:  # an engine target: one file
+        return [out]
+    from bake import products
 
-        names = ("front", "back") if p["to"] == "paraboloid" else FACE_NAMES
-        files = [out.replace("{face}", f) for f in names]
-    elif kind == "specular" and "{level}" in out:
-        from bake.layouts.cube import FACE_NAMES
-        from bake.products.specular import level_sizes
-
-        n = len(level_sizes(p["size"], p["layout"], p["min_size"])) - p["first_mip"]
-        files = [out.replace("{level}", str(m)) for m in range(n)]
-        if "{face}" in out:
-            files = [f.replace("{face}", face) for f in files for face in FACE_NAMES]
-    elif kind == "irradiance":
-        from bake.products.irradiance import MAP_BASES, parse_bases
-
-        stem = Path(out)
-        files += [str(stem.with_name(f"{stem.stem}.{b}.exr")) for b in parse_bases(p["bases"]) if b in MAP_BASES]
-    return files
+    return products.get(p["type"], key).planned_files(out, p)
 
 
 def check_outputs(cfg):
@@ -432,20 +388,8 @@ def check_outputs(cfg):
                                      "an input)")
 
 
-def _product_check(where, key, fn):
-    """Run a product's own validator, naming the config key instead of its CLI option."""
-    try:
-        fn()
-    except ConfigError as exc:
-        opt = (exc.where or "").lstrip("-").replace("-", "_")
-        raise ConfigError(where, f"{key}.{opt}: {exc.what}" if opt else f"{key}: {exc.what}") from None
-
-
 def ltc_available():
-    import importlib
+    """Whether the ltc product is in this build (its folder imports)."""
+    from bake import products
 
-    try:
-        ltc = importlib.import_module("bake.products.ltc")
-    except ImportError:
-        return False
-    return callable(getattr(ltc, "build", None))
+    return "ltc" in products.registry()

@@ -1,0 +1,231 @@
+"""Products: one package per product, bake/products/<name>/, each exporting `PRODUCT`.
+
+A product is what the pipeline computes from (at most) one environment and caches as arrays +
+metadata: convert, specular, irradiance, dfg, ltc. Everything a product kind means lives in its
+package; the graph (bake.pipeline.graph), the config (bake.pipeline.config), the JSON Schema
+(bake.pipeline.schema) and the report (bake.analysis.report) loop over `registry()` and never
+name a product. Adding a product is adding one folder here.
+
+The protocol (`Product`), in the order a config run uses it:
+
+    Settings            a dataclass, one `setting(...)` field per config key: default, help,
+                        JSON type, choices or range. DEFAULTS and the schema fragment come from it.
+    name, rank          the config's `type = "<name>"`; rank orders the registry (schema, report)
+    reads_source        True: the product has a `source` key and build() gets its environment
+    output_schema       JSON Schema of the product's `output` key (its writable extensions)
+    resolve(p, quality, presets)  fill what depends on the run's quality preset (p has the
+                        defaults filled; presets = bake.pipeline.config.QUALITY_PRESETS)
+    validate(p, key, where, cfg)  the facts the schema cannot state (ConfigError naming `key`)
+    planned_files(out, p)         every file a write of `out` creates (side files, patterns)
+    build(s, env)       -> (arrays, meta, error): what the cache entry holds (arrays go to data.npz,
+                        meta and the error estimate to info.json)
+    load(arrays, meta)  the product's value from a cache entry (a SpecularChain, a table, ...)
+    write(out, arrays, meta, ws, source_label)   its own output file(s) by extension; ws holds the
+                        write settings (overrange, pixel_format, packing)
+    report              the module of its `bake report` sweep (bake.analysis.report.<name>), or None
+
+A package exports PRODUCT itself or from its `product` module (bake/products/<name>/product.py).
+`registry()` discovers the packages with pkgutil over this package's __path__ (a test puts a
+folder of its own on that path to add a toy product).
+"""
+
+import dataclasses
+import importlib
+import importlib.util
+import pkgutil
+from typing import Any, Protocol, runtime_checkable
+
+# Pixel formats of an .exr (or .tif) output: half or float channels (bake.writers.image.pixel_type).
+EXR_FORMATS = ("rgba16f", "rgba32f")
+
+
+def setting(default=dataclasses.MISSING, *, help=None, type=None, choices=None, minimum=None, maximum=None,
+            exclusive_minimum=None, required=False, fill=True, schema=None):
+    """One config key of a product's Settings dataclass.
+
+    default    the value filled into the config when the key is absent (None: left absent)
+    help       its description (the schema's `description`, and the CLI help where they agree)
+    type       JSON type: "integer", "number", "string", "boolean", "array" (omit with choices)
+    choices    the allowed values (a tuple taken from the module's own constant)
+    minimum / maximum / exclusive_minimum   the range of a number
+    required   the schema requires the key
+    fill       False: the default documents the key but is not filled (it is filled elsewhere)
+    schema     extra JSON Schema keywords (items, minItems, ...), or a whole {"$ref": ...}
+    """
+    meta = {"help": help, "type": type, "choices": tuple(choices) if choices is not None else None,
+            "minimum": minimum, "maximum": maximum, "exclusive_minimum": exclusive_minimum,
+            "required": required, "fill": fill, "schema": schema or {}}
+    if isinstance(default, list):
+        return dataclasses.field(default_factory=lambda: list(default), metadata={"bake": meta})
+    return dataclasses.field(default=None if default is dataclasses.MISSING else default, metadata={"bake": meta})
+
+
+def _fields(cls):
+    return [(f, f.metadata["bake"]) for f in dataclasses.fields(cls) if "bake" in f.metadata]
+
+
+def _default(f):
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
+
+
+def defaults(cls):
+    """The config defaults of a Settings dataclass: every filled field with a default."""
+    return {f.name: _default(f) for f, m in _fields(cls) if m["fill"] and _default(f) is not None}
+
+
+def property_schema(f, m):
+    """The JSON Schema of one setting."""
+    out = {}
+    if m["choices"] is not None:
+        out["enum"] = list(m["choices"])
+    elif m["type"] is not None:
+        out["type"] = m["type"]
+    for key, word in (("minimum", "minimum"), ("maximum", "maximum"), ("exclusive_minimum", "exclusiveMinimum")):
+        if m[key] is not None:
+            out[word] = m[key]
+    out.update(m["schema"])
+    if m["help"] and "$ref" not in m["schema"]:
+        out["description"] = m["help"]
+    return out
+
+
+@runtime_checkable
+class Product(Protocol):
+    name: str
+    rank: int
+    Settings: type
+    reads_source: bool
+    output_schema: dict
+    report: Any
+
+    def resolve(self, p: dict, quality: str, presets: dict) -> dict: ...
+
+    def validate(self, p: dict, key: str, where, cfg) -> None: ...
+
+    def planned_files(self, out: str, p: dict) -> list: ...
+
+    def build(self, s: dict, env) -> tuple: ...
+
+    def load(self, arrays: dict, meta: dict): ...
+
+    def write(self, out, arrays: dict, meta: dict, ws: dict, source_label: str = None) -> None: ...
+
+
+class BaseProduct:
+    """Defaults of the protocol a product may keep: no preset, no extra checks, one file."""
+
+    rank = 100
+    reads_source = False
+    output_schema = {"$ref": "#/$defs/path"}
+    report = None
+
+    def defaults(self):
+        return defaults(self.Settings)
+
+    def schema(self):
+        """This product's $defs fragment: type, source, every setting, output."""
+        props = {"type": {"const": self.name}}
+        required = ["type"]
+        if self.reads_source:
+            props["source"] = {"$ref": "#/$defs/name"}
+            required.append("source")
+        for f, m in _fields(self.Settings):
+            props[f.name] = property_schema(f, m)
+            if m["required"]:
+                required.append(f.name)
+        props["output"] = self.output_schema
+        return {"type": "object", "additionalProperties": False, "required": required, "properties": props}
+
+    def resolve(self, p, quality, presets):
+        return p
+
+    def validate(self, p, key, where, cfg):
+        return None
+
+    def planned_files(self, out, p):
+        return [out]
+
+    def load(self, arrays, meta):
+        return arrays
+
+    def __repr__(self):
+        return f"<product {self.name}>"
+
+
+def mean_error(levels, source):
+    """Relative change of the sphere-mean luminance per level from the source's: a normalised,
+    rotation-invariant lobe (and a resampling) preserves it, so any change is error."""
+    import numpy as np
+
+    luma = source.luma()
+    ref = float(np.dot(source.mean_radiance(), luma))
+    out = []
+    for env in levels:
+        m = float(np.dot(env.mean_radiance(), luma))
+        out.append(round(abs(m - ref) / ref, 6) if ref > 0 else 0.0)
+    return out
+
+
+def option_check(where, key, fn):
+    """Run a product's own validator (which names its CLI option, e.g. --samples), naming the config
+    key instead: `products.dfg.samples: ...`."""
+    from bake.errors import ConfigError
+
+    try:
+        fn()
+    except ConfigError as exc:
+        opt = (exc.where or "").lstrip("-").replace("-", "_")
+        raise ConfigError(where, f"{key}.{opt}: {exc.what}" if opt else f"{key}: {exc.what}") from None
+
+
+def _check(mod, obj):
+    from bake.errors import BakeError
+
+    if not isinstance(obj, Product) or not dataclasses.is_dataclass(getattr(obj, "Settings", None)):
+        raise BakeError(mod, "PRODUCT does not satisfy bake.products.Product (expected name, rank, a Settings "
+                             "dataclass, reads_source, output_schema, report, resolve, validate, planned_files, "
+                             "build, load, write)")
+    return obj
+
+
+def registry():
+    """{name: PRODUCT} of every package under bake/products/ (this package's __path__), by rank.
+    Discovered each call (cheap: the modules are imported once)."""
+    found = []
+    _UNAVAILABLE.clear()
+    for info in pkgutil.iter_modules(__path__):
+        if not info.ispkg:
+            continue
+        try:
+            mod = importlib.import_module(f"{__name__}.{info.name}")
+        except ImportError as exc:  # a folder that does not import: named by unavailable(), not served
+            _UNAVAILABLE[info.name] = f"bake/products/{info.name}/ does not import: {exc}"
+            continue
+        obj = getattr(mod, "PRODUCT", None)
+        if obj is None and importlib.util.find_spec(f"{mod.__name__}.product") is not None:
+            mod = importlib.import_module(f"{mod.__name__}.product")  # the package's product module
+            obj = getattr(mod, "PRODUCT", None)
+        if obj is not None:
+            found.append(_check(mod.__name__, obj))
+    found.sort(key=lambda p: (p.rank, p.name))
+    return {p.name: p for p in found}
+
+
+_UNAVAILABLE = {}
+
+
+def unavailable():
+    """{name: why} of the product folders that exist but do not import (filled by registry())."""
+    registry()
+    return dict(_UNAVAILABLE)
+
+
+def get(name, where=None):
+    from bake.errors import BakeError
+
+    products = registry()
+    if name not in products:
+        raise BakeError(where or name, f"unknown product kind {name!r} (expected one of: {', '.join(products)})")
+    return products[name]

@@ -21,13 +21,13 @@ import numpy as np
 from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input
 from bake.cli.commands._output import IMAGE_PIXEL_FORMATS, OVERRANGE_HELP
 from bake.errors import ConfigError
+from bake.products.irradiance.write import HEADER_NAME, header_arrays, header_conventions  # noqa: F401
 from bake.writers.packing import OVERRANGE_POLICIES
 
 IMAGE_EXTS = (".exr", ".hdr", ".pfm", ".tif", ".tiff")
 TEXTURE_EXTS = (".ktx2", ".dds")
 TABLE_EXTS = (".json", ".h")
 MAP_FORMATS = ("rgba16f", "rgba32f", "b10g11r11", "e5b9g9r9")
-HEADER_NAME = "bake_irradiance"
 
 
 def _parse_normal(text):
@@ -38,46 +38,6 @@ def _parse_normal(text):
     if len(v) != 3:
         raise ConfigError("--normal", f"{text!r} is not three numbers (expected e.g. 0,0,1)")
     return tuple(v)
-
-
-def header_arrays(doc):
-    """The C header's arrays and their one-line meanings (bake.writers.tables.write_c_header names
-    them BAKE_IRRADIANCE_<KEY>, row-major, with _DIM<n> #defines)."""
-    arrays, notes = {}, {}
-
-    def put(key, rows, note):
-        arrays[key] = np.asarray(rows, dtype=np.float64)
-        notes[key] = note
-
-    for name, b in doc["bases"].items():
-        if name.startswith("sh"):
-            put(f"{name}_radiance", b["radiance"], f"radiance SH L_lm, {b['convention']}")
-            put(f"{name}_irradiance", b["irradiance"], f"E_lm = window_l A_l L_lm (window {b['window']['kind']})")
-            put(f"{name}_shader", b["shader"]["constants"],
-                f"albedo * sum_i c_i p_i(n), p_i = {', '.join(b['shader']['polynomials'])}")
-        elif name == "ambient_cube":
-            put(name, b["irradiance"], "ambient cube +x -x +y -y +z -z (irradiance, least squares)")
-        elif name == "hl2":
-            put(f"{name}_irradiance", b["irradiance"], "Half-Life 2 basis E_k at m_k (point-sampled)")
-            put(f"{name}_tangent_frame", b["tangent_frame"], "rows: tangent, bitangent, normal in the output frame")
-        elif name == "hemisphere":
-            put(name, [b["radiance"]["sky"], b["radiance"]["ground"]],
-                "rows sky, ground radiance; E = pi((1+cos)/2 sky + (1-cos)/2 ground)")
-        elif name == "ahd":
-            put(name, [b["ambient"], b["directional"], b["direction"]], "rows ambient E, directional E, direction")
-        elif name.startswith("sg"):
-            put(f"{name}_weights", b["weights"], f"SG weights, sharpness {b['sharpness']:.9g}")
-            put(f"{name}_directions", b["directions"], "SG lobe directions in the output frame")
-        elif name.startswith("hbasis"):
-            put(name, b["irradiance"], f"H-basis coefficients of E over the hemisphere of normal {b['normal']}")
-    return arrays, notes
-
-
-def header_conventions(doc, notes, prefix=HEADER_NAME):
-    lines = ["E = irradiance, NOT divided by pi; Lambert radiance = albedo * E / pi.",
-             f"Source: {doc.get('input', '')}; frame: {doc.get('frame', '')} (docs/irradiance.md).", ""]
-    lines += [f"{prefix.upper()}_{key.upper()}: {note}" for key, note in notes.items()]
-    return "\n".join(lines)
 
 
 def _check_map_output(out, ext, name):

@@ -1,0 +1,73 @@
+"""The convert product: an environment resampled into another layout or cube packing."""
+
+from dataclasses import dataclass
+
+from bake.products import EXR_FORMATS, BaseProduct, mean_error, setting
+from bake.writers.envmap import TARGETS
+from bake.writers.packing import OVERRANGE_POLICIES
+
+OVERRANGE_HELP = ("Values the output cannot hold (above 65504 in half-float EXR, above 1.69e38 or below 0 in .hdr, inf): "
+                  "fail (default) or clamp them (lossy, opt-in, logged with a count). NaN always fails.")
+
+
+def layout_of(to):
+    """The layout a `to` value is computed in: cube packings and faces are a cube."""
+    from bake.layouts.cube import PACKINGS
+
+    return "cube" if to in (*PACKINGS, "faces") else to
+
+
+class Convert(BaseProduct):
+    name = "convert"
+    rank = 0
+    reads_source = True
+
+    @dataclass
+    class Settings:
+        to: str = setting(choices=TARGETS, required=True, fill=False, help=None)
+        size: int = setting(type="integer", minimum=1, maximum=16384, required=True, fill=False,
+                            help="Face width (lat-long: full width).")
+        overrange: str = setting("error", choices=OVERRANGE_POLICIES, help=OVERRANGE_HELP)
+        format: str = setting(choices=EXR_FORMATS, help="Pixels of an .exr / .tif output: rgba16f (half, the .exr "
+                              "default) or rgba32f (float: keeps values above 65504).")
+
+    def validate(self, p, key, where, cfg):
+        from bake.errors import BakeError, ConfigError
+        from bake.gates import budget
+
+        try:
+            budget.check_layout_size(layout_of(p["to"]), p["size"], f"{key}.size", per_texel=budget.PER_OUTPUT_TEXEL)
+        except BakeError as exc:
+            raise ConfigError(where, f"{key}.size: {exc.what}") from None
+
+    def planned_files(self, out, p):
+        if "{face}" not in out:
+            return [out]
+        from bake.layouts.cube import FACE_NAMES
+
+        names = ("front", "back") if p["to"] == "paraboloid" else FACE_NAMES
+        return [out.replace("{face}", f) for f in names]
+
+    def build(self, s, env):
+        from bake.resample import resample
+
+        layout = layout_of(s["to"])
+        out = resample(env, layout, s["size"])
+        meta = {"layout": layout, "to": s["to"], "size": s["size"]}
+        error = {"metric": "relative change of the sphere-mean luminance", "value": mean_error([out], env)[0]}
+        return {"data": out.data}, meta, error
+
+    def load(self, arrays, meta):
+        from bake.envmap import EnvMap
+
+        return EnvMap(meta["layout"], arrays["data"])
+
+    def write(self, out, arrays, meta, ws, source_label=None):
+        from bake.writers.envmap import write_envmap
+
+        packing = meta["to"] if meta["layout"] == "cube" and meta["to"] != "cube" else None
+        write_envmap(str(out), self.load(arrays, meta), packing=packing, fmt=ws.get("pixel_format"),
+                     overrange=ws.get("overrange", "error"))
+
+
+PRODUCT = Convert()

@@ -1,0 +1,95 @@
+"""The irradiance product: SH and the other diffuse bases, and exact irradiance maps."""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from bake.products import EXR_FORMATS, BaseProduct, setting
+from bake.products import irradiance as P
+from bake.products.convert.product import OVERRANGE_HELP
+from bake.writers.packing import OVERRANGE_POLICIES
+
+# Every basis name the config accepts: basis_names() with sgK for any lobe count K.
+BASIS_PATTERN = "^(" + "|".join("sg[0-9]+" if n.startswith("sg") else n for n in P.basis_names()) + ")$"
+
+
+class Irradiance(BaseProduct):
+    name = "irradiance"
+    rank = 2
+    reads_source = True
+    output_schema = {"type": "string", "pattern": "\\.(json|h)$"}
+    report = "bake.analysis.report.irradiance"
+
+    @dataclass
+    class Settings:
+        bases: list = setting(["sh2"], schema={"type": "array", "minItems": 1,
+                                               "items": {"type": "string", "pattern": BASIS_PATTERN}})
+        window: str = setting("none", choices=P.WINDOWS)
+        frame: str = setting("yup", choices=tuple(P.FRAMES))
+        normal: list = setting([0.0, 0.0, 1.0], schema={"type": "array", "items": {"type": "number"}, "minItems": 3,
+                                                        "maxItems": 3})
+        size: int = setting(32, type="integer", minimum=1, maximum=4096, help="Face width of cube / octahedral maps.")
+        sg_sharpness: float = setting(type="number", exclusive_minimum=0)
+        report: bool = setting(True, type="boolean", help="Measure each basis against the exact convolution "
+                               "(the manifest's error estimate; default true).")
+        overrange: str = setting("error", choices=OVERRANGE_POLICIES, help=OVERRANGE_HELP)
+        format: str = setting(choices=EXR_FORMATS, help="Pixels of the .exr maps written beside the output (cube, "
+                              "octahedral bases): rgba16f (half, default) or rgba32f (float).")
+
+    def validate(self, p, key, where, cfg):
+        from bake.errors import BakeError, ConfigError
+        from bake.gates import budget
+
+        try:
+            names = P.parse_bases(p["bases"])
+        except ConfigError as exc:
+            raise ConfigError(where, f"{key}.bases: {exc.what}") from None
+        for b in names:
+            if b in P.MAP_BASES:
+                try:
+                    budget.check_layout_size(b, p["size"], f"{key}.size")
+                except BakeError as exc:
+                    raise ConfigError(where, f"{key}.size: {exc.what}") from None
+
+    def planned_files(self, out, p):
+        stem = Path(out)
+        return [out] + [str(stem.with_name(f"{stem.stem}.{b}.exr")) for b in P.parse_bases(p["bases"]) if b in P.MAP_BASES]
+
+    def build(self, s, env):
+        names = P.parse_bases(s["bases"])
+        settings = P.Settings(window=s["window"], frame=s["frame"], normal=tuple(s["normal"]), size=s["size"],
+                              sg_sharpness=s.get("sg_sharpness"))
+        results, ctx = P.bake(env, names, settings, exact=s["report"])
+        arrays = {f"map_{n}": results[n].envmap.data for n in names if n in P.MAP_BASES}
+        meta = {"layout": env.layout, "size": [env.width, env.height], "frame": s["frame"],
+                "frame_matrix": P.frame_matrix(s["frame"]).tolist(),
+                "units": "irradiance E = int L max(n.w, 0) dw, not divided by pi (radiance where named)",
+                "bases": {n: r.data for n, r in results.items()},
+                "maps": {n: results[n].envmap.layout for n in names if n in P.MAP_BASES}}
+        error = None
+        if s["report"]:
+            rows = P.report(ctx, results)
+            error = {"metric": "relative RMSE of E against the exact convolution",
+                     "values": {r["basis"]: round(r["rel_rmse"], 6) for r in rows if r["basis"] != "exact"}}
+        return arrays, meta, error
+
+    def write(self, out, arrays, meta, ws, source_label=None):
+        from bake.envmap import EnvMap
+        from bake.products.irradiance.write import HEADER_NAME, header_arrays, header_conventions
+        from bake.writers import tables
+        from bake.writers.envmap import write_envmap
+
+        out = Path(out)
+        doc = {"input": source_label or "", **{k: v for k, v in meta.items() if k != "maps"}}
+        for name, layout in meta["maps"].items():
+            target = out.with_name(f"{out.stem}.{name}.exr")
+            write_envmap(str(target), EnvMap(layout, arrays[f"map_{name}"]), fmt=ws.get("pixel_format"),
+                         overrange=ws.get("overrange", "error"))
+            doc["bases"][name]["file"] = target.name
+        if out.suffix == ".json":
+            tables.write_json(out, doc)
+        else:
+            h_arrays, notes = header_arrays(doc)
+            tables.write_c_header(out, HEADER_NAME, h_arrays, header_conventions(doc, notes))
+
+
+PRODUCT = Irradiance()

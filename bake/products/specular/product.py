@@ -1,0 +1,105 @@
+"""The specular product: a prefiltered chain, one mip per roughness (bake.products.specular)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bake.products import EXR_FORMATS, BaseProduct, mean_error, setting
+from bake.products import specular as sp
+from bake.products.convert.product import OVERRANGE_HELP
+from bake.products.specular.write import CUBE_PACKINGS
+from bake.writers.packing import OVERRANGE_POLICIES
+
+
+class Specular(BaseProduct):
+    name = "specular"
+    rank = 1
+    reads_source = True
+    report = "bake.analysis.report.specular"
+
+    @dataclass
+    class Settings:
+        size: int = setting(type="integer", minimum=1, maximum=8192, required=True, fill=False,
+                            help="Face width of mip 0 of the full chain.")
+        layout: str = setting("cube", choices=sp.LAYOUTS)
+        lobe: str = setting("ggx", choices=sp.LOBES)
+        quality: str = setting(fill=False, schema={"$ref": "#/$defs/quality"})  # the run's preset (resolve)
+        samples: int = setting(type="integer", minimum=1, maximum=1 << 20)
+        min_size: int = setting(1, type="integer", minimum=1)
+        mapping: str = setting("linear", choices=tuple(sp.MAPPINGS))
+        first_mip: int = setting(0, type="integer", minimum=0, help="Drop the sharpest mips: bake levels first_mip.. "
+                                 "of the full chain (their roughness is kept).")
+        packing: str = setting(choices=CUBE_PACKINGS)
+        overrange: str = setting("error", choices=OVERRANGE_POLICIES, help=OVERRANGE_HELP)
+        format: str = setting(choices=EXR_FORMATS, help="Pixels of the .exr output (one part per level, or {level} files): "
+                              "rgba16f (half, default) or rgba32f (float: keeps values above 65504).")
+
+    def resolve(self, p, quality, presets):
+        p.setdefault("quality", presets[quality]["specular"])
+        return p
+
+    def validate(self, p, key, where, cfg):
+        from bake.errors import BakeError, ConfigError
+        from bake.gates import budget
+
+        try:
+            budget.check_layout_size(p["layout"], p["size"], f"{key}.size", per_texel=budget.PER_SPECULAR_TEXEL)
+        except BakeError as exc:
+            raise ConfigError(where, f"{key}.size: {exc.what}") from None
+        if p["layout"] == "octahedral" and p["size"] % 2:
+            raise ConfigError(where, f"{key}.size: octahedral maps need an even size, got {p['size']}")
+        if p["min_size"] > p["size"]:
+            raise ConfigError(where, f"{key}.min_size: {p['min_size']} is larger than the size {p['size']} (expected <= size)")
+        levels = len(sp.level_sizes(p["size"], p["layout"], p["min_size"]))
+        if p["first_mip"] >= levels:
+            raise ConfigError(where, f"{key}.first_mip: {p['first_mip']} but the chain has {levels} levels (expected < {levels})")
+        out = p.get("output")
+        if out and "{level}" not in out and not out.lower().endswith(".exr"):
+            raise ConfigError(where, f"{key}.output: {out!r}: one file with every level needs .exr (or {{level}} in the name)")
+
+    def planned_files(self, out, p):
+        if "{level}" not in out:
+            return [out]
+        from bake.layouts.cube import FACE_NAMES
+
+        n = len(sp.level_sizes(p["size"], p["layout"], p["min_size"])) - p["first_mip"]
+        files = [out.replace("{level}", str(m)) for m in range(n)]
+        if "{face}" in out:
+            files = [f.replace("{face}", face) for f in files for face in FACE_NAMES]
+        return files
+
+    def build(self, s, env):
+        full = sp.level_sizes(s["size"], s["layout"], s["min_size"])
+        k = s["first_mip"]
+        rough = sp.level_roughness(len(full), s["mapping"])
+        chain = sp.prefilter(env, full[k], layout=s["layout"], lobe=s["lobe"], quality=s["quality"], samples=s.get("samples"),
+                             min_size=s["min_size"], mapping=s["mapping"], roughness=rough[k:] if k else None)
+        # The input's radiance SH (L2) travels with the chain: an engine target without an
+        # irradiance product still carries the SH that `bake specular OUT.ktx2` would give it.
+        from bake.products.irradiance import sh_project
+
+        arrays = {**{f"level{i}": lev.data for i, lev in enumerate(chain.levels)},
+                  "sh": np.asarray(sh_project(env, 2, sp.SH_FRAME), np.float64)}
+        meta = {**chain.meta(), "first_mip": k, "full_sizes": full}
+        error = {"metric": "relative change of the sphere-mean luminance per level (a normalised lobe preserves it)",
+                 "values": mean_error(chain.levels, env)}
+        return arrays, meta, error
+
+    def load(self, arrays, meta):
+        """The SpecularChain of a cache entry."""
+        from bake.envmap import EnvMap
+
+        m = meta
+        levels = [EnvMap(m["layout"], arrays[f"level{i}"]) for i in range(len(m["sizes"]))]
+        return sp.SpecularChain(layout=m["layout"], lobe=m["lobe"], mapping=m["mapping"], quality=m["quality"],
+                                levels=levels, roughness=m["roughness"], alpha=m["alpha"], samples=m["samples"],
+                                source_size=m["source_size"])
+
+    def write(self, out, arrays, meta, ws, source_label=None):
+        from bake.products.specular.write import write_chain
+
+        write_chain(str(out), self.load(arrays, meta), packing=ws.get("packing"), fmt=ws.get("pixel_format"),
+                    overrange=ws.get("overrange", "error"))
+
+
+PRODUCT = Specular()

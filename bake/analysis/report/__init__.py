@@ -1,7 +1,8 @@
 """`bake report`: what accuracy costs in time, measured on this machine.
 
-For each product the quality knobs are swept and every setting's error against an exact (or a
-much more accurate) reference and its time are measured:
+For each product of the registry (bake.products) whose PRODUCT names a report module, that
+module's `measure(envs, labels, size, draw, say)` sweeps its quality knobs and measures every
+setting's error against an exact (or a much more accurate) reference and its time:
 
   specular    samples per texel, source resolution, plain importance sampling  (report/specular.py)
   irradiance  SH order x window, ambient cube, sky/ground, AHD, HL2, H-basis, SG, exact maps
@@ -117,40 +118,21 @@ def run(envs, size="small", labels=None, progress=None, draw=True):
     figures (and matplotlib): the numbers are the same."""
     if size not in SIZES:
         raise ConfigError("--size", f"unknown size {size!r} (expected one of {', '.join(SIZES)})")
-    from bake.analysis.report import dfg, irradiance, ltc, plots, specular
+    import importlib
+
+    from bake.analysis.report import plots
+    from bake.products import registry
 
     say = progress or (lambda msg: None)
     labels = labels or [e.meta.get("source", f"env{i}") for i, e in enumerate(envs)]
     facts = machine()
     products, figures = [], {}
-    for i, (env, label) in enumerate(zip(envs, labels)):
-        tag = "" if len(envs) == 1 else f"_{i}"
-        say(f"specular: {label}")
-        rec, pan = specular.sweep(env, label, size)
-        rec["figures"] = [f"specular_error_time{tag}.png", f"specular_panels{tag}.png"]
-        products.append(rec)
-        if draw:
-            from bake.layouts.cube import pack
-
-            rows = [(f"{p} (S={specular.S.QUALITY[p]})", pack(pan["reference"], "hcross"), pack(pan[p], "hcross"))
-                    for p in ("draft", "production")]
-            figures[rec["figures"][1]] = plots.panels(
-                rows, f"specular, {label}: mip {specular.PANEL_LEVEL} of the {rec['error_size']} chain (horizontal cross)")
-        say(f"irradiance: {label}")
-        rec, pan = irradiance.sweep(env, label, size)
-        rec["figures"] = [f"irradiance_error_time{tag}.png", f"irradiance_panels{tag}.png"]
-        products.append(rec)
-        if draw:
-            figures[rec["figures"][1]] = plots.panels([(b, pan["reference"], pan[b]) for b in irradiance.PANEL_BASES],
-                                                      f"irradiance, {label} (lat-long)")
-    say("dfg")
-    rec = dfg.sweep(size)
-    rec["figures"] = ["dfg_error_time.png"]
-    products.append(rec)
-    say("ltc")
-    rec = ltc.sweep(size)
-    rec["figures"] = ["ltc_error_time.png"]
-    products.append(rec)
+    for product in registry().values():  # each product names its sweep module; in the registry's order
+        if not product.report:
+            continue
+        for rec, figs in importlib.import_module(product.report).measure(envs, labels, size, draw, say):
+            products.append(rec)
+            figures.update(figs)
     for rec in products:
         title = f"{rec['product']}" + (f", {rec['env']}" if rec["env"] else "") + f" (--size {size})"
         if draw:

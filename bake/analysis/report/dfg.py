@@ -85,3 +85,12 @@ def sweep(size="small"):
         "time": f"wall seconds of dfg.build(size, samples, 'single'), best of {reps}",
         "preset_size": PRESET_SIZE[size], "settings": rows,
     }
+
+
+def measure(envs, labels, size, draw, say):
+    """The report's entry (bake.analysis.report.run): the sweep (no environment), as
+    [(record, {})]; the record names its figure."""
+    say("dfg")
+    rec = sweep(size)
+    rec["figures"] = ["dfg_error_time.png"]
+    return [(rec, {})]

@@ -93,3 +93,22 @@ def sweep(env, label, size="small"):
                 "(used by grid-fitted bases; exact_seconds) is not included",
         "exact_seconds": float(t_exact), "settings": rows,
     }, panels
+
+
+def measure(envs, labels, size, draw, say):
+    """The report's entry (bake.analysis.report.run): this sweep on every environment, as
+    [(record, {figure file: PNG bytes})]; the record names its figures."""
+    from bake.analysis.report import plots
+
+    out = []
+    for i, (env, label) in enumerate(zip(envs, labels)):
+        tag = "" if len(envs) == 1 else f"_{i}"
+        say(f"irradiance: {label}")
+        rec, pan = sweep(env, label, size)
+        rec["figures"] = [f"irradiance_error_time{tag}.png", f"irradiance_panels{tag}.png"]
+        figures = {}
+        if draw:
+            figures[rec["figures"][1]] = plots.panels([(b, pan["reference"], pan[b]) for b in PANEL_BASES],
+                                                      f"irradiance, {label} (lat-long)")
+        out.append((rec, figures))
+    return out

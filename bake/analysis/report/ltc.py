@@ -83,3 +83,12 @@ def sweep(size="small"):
         "time": f"wall seconds of ltc.build(size), best of {reps}",
         "settings": rows,
     }
+
+
+def measure(envs, labels, size, draw, say):
+    """The report's entry (bake.analysis.report.run): the sweep (no environment), as
+    [(record, {})]; the record names its figure."""
+    say("ltc")
+    rec = sweep(size)
+    rec["figures"] = ["ltc_error_time.png"]
+    return [(rec, {})]

@@ -82,3 +82,25 @@ def sweep(env, label, size="small"):
                 + ("; the reference row is timed at the error size" if T != E else ""),
         "error_size": E, "time_size": T, "settings": rows,
     }, panels
+
+
+def measure(envs, labels, size, draw, say):
+    """The report's entry (bake.analysis.report.run): this sweep on every environment, as
+    [(record, {figure file: PNG bytes})]; the record names its figures."""
+    from bake.analysis.report import plots
+    from bake.layouts.cube import pack
+
+    out = []
+    for i, (env, label) in enumerate(zip(envs, labels)):
+        tag = "" if len(envs) == 1 else f"_{i}"
+        say(f"specular: {label}")
+        rec, pan = sweep(env, label, size)
+        rec["figures"] = [f"specular_error_time{tag}.png", f"specular_panels{tag}.png"]
+        figures = {}
+        if draw:
+            rows = [(f"{p} (S={S.QUALITY[p]})", pack(pan["reference"], "hcross"), pack(pan[p], "hcross"))
+                    for p in ("draft", "production")]
+            figures[rec["figures"][1]] = plots.panels(
+                rows, f"specular, {label}: mip {PANEL_LEVEL} of the {rec['error_size']} chain (horizontal cross)")
+        out.append((rec, figures))
+    return out

@@ -51,7 +51,7 @@ import bake
 PROJECT = "bake"
 DISCOVERS = "discovers:"  # marks, among a module's imports, a package that discovers its own modules
 EXCLUDED = ("bake.cli", "bake.progress")
-FORMAT = "bake-code-1"  # bump to re-key every entry if the digest's layout changes
+FORMAT = "bake-code-2"  # bump to re-key every entry if the digest's layout changes
 
 
 def in_project(name):
@@ -109,8 +109,9 @@ def is_package(name):
     return spec is not None and spec.submodule_search_locations is not None
 
 
-def submodules(name):
-    """Every module directly inside package `name` (files and subpackages of its __path__)."""
+def submodules(name, deep=False):
+    """Every module directly inside package `name` (files and subpackages of its __path__); with
+    `deep`, the modules of those subpackages too."""
     spec = spec_of(name)
     out = set()
     for loc in (spec.submodule_search_locations or []) if spec else []:
@@ -119,6 +120,8 @@ def submodules(name):
                 out.add(f"{name}.{p.stem}")
             elif p.is_dir() and (p / "__init__.py").is_file() and p.name.isidentifier():
                 out.add(f"{name}.{p.name}")
+                if deep:
+                    out.update(submodules(f"{name}.{p.name}", deep=True))
     return sorted(out)
 
 
@@ -274,18 +277,29 @@ def _warp_version():
 
 
 def function_imports(module, function):
-    """The project modules a top-level function of `module` imports in its own body (sorted): the
-    roots of a dispatcher whose imports are inside the function, derived, never listed."""
+    """The project modules a top-level function of `module` imports (sorted): in its own body, in
+    the bodies of the module's functions it calls (transitively), and at the module's top level.
+    The roots of a dispatcher whose imports are inside its functions, derived, never listed."""
     source = _read_source(file_of(module))
     key = f"{module}#{function}:{hashlib.sha256(source).hexdigest()}"
     _imports(module, source)  # loads the memo
     if key not in _memo:
         tree = ast.parse(source)
-        fn = next((n for n in tree.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.name == function),
-                  None)
-        if fn is None:
+        defs = {n.name: n for n in tree.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))}
+        if function not in defs:
             raise ValueError(f"{module} has no function {function!r}")
-        names, dynamic = imports_of(module, ast.unparse(ast.Module(body=fn.body, type_ignores=[])).encode())
+        # the function and the module's functions it calls, transitively (its helpers)
+        # and the module-level imports (names the functions use)
+        todo, body = [function], [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+        seen_fns = set()
+        while todo:
+            f = todo.pop()
+            if f in seen_fns:
+                continue
+            seen_fns.add(f)
+            body.extend(defs[f].body)
+            todo.extend(n.id for n in ast.walk(defs[f]) if isinstance(n, ast.Name) and n.id in defs)
+        names, dynamic = imports_of(module, ast.unparse(ast.Module(body=body, type_ignores=[])).encode())
         _memo[key] = [sorted(names), list(dynamic)]
         _memo_state["dirty"] = True
         _save_memo()
@@ -345,7 +359,9 @@ def _closure(roots, own=()):
                         stack.append((n, name))
             for pkg in (discovering & used) - expanded:
                 expanded.add(pkg)
-                stack.extend((m, pkg) for m in submodules(pkg))
+                # a discovered package is its folder: every module in it (a product package
+                # loads its `product` module by a computed name)
+                stack.extend((m, pkg) for m in submodules(pkg, deep=True))
         for name in own:  # their own source; their imports only if something in the closure imports them
             if not in_project(name) or file_of(name) is None:
                 raise ValueError(f"code_version: {name!r} is not a module of the project")

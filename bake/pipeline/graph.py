@@ -54,61 +54,37 @@ import bake
 from bake.errors import BakeError, ConfigError
 from bake.writers.image import PINNED_DATETIME as _WRITERS_DATETIME
 
-# Source files each kind of node runs (package-relative; "kernels/..." is bake.kernels).
-_LAYOUTS = ["layouts/__init__.py", "layouts/cube.py", "layouts/latlong.py", "layouts/octahedral.py", "layouts/sphere.py",
-            "layouts/angular.py", "layouts/paraboloid.py", "layouts/disk.py", "envmap.py"]
-_RESAMPLE = ["resample/__init__.py", "resample/chain.py", "kernels/resample.py", "kernels/chain.py", "kernels/layouts.py"]
-CODE = {
-    "source": ["ingest/__init__.py", "ingest/procedural.py", *_LAYOUTS],
-    "convert": [*_RESAMPLE, *_LAYOUTS],
-    "specular": ["products/specular/__init__.py", "brdf.py", "kernels/prefilter.py", "kernels/microfacet.py", *_RESAMPLE, *_LAYOUTS],
-    "irradiance": ["products/irradiance/__init__.py", "kernels/irradiance.py", "kernels/sh.py", *_LAYOUTS],
-    "dfg": ["products/dfg/__init__.py", "kernels/dfg.py", "kernels/microfacet.py", "brdf.py"],
-    "ltc": ["products/ltc/__init__.py", "kernels/ltc_fit.py", "brdf.py"],
-    "write": ["writers/envmap.py", "writers/image.py", "writers/tables.py", "cli/commands/specular.py", "cli/commands/dfg.py",
-              "cli/commands/irradiance.py", "fileio.py"],
-    "target": ["writers/targets.py", "writers/texture.py", "writers/gltf.py", "writers/ktx2.py", "writers/dds.py",
-               "writers/exr.py", "writers/packing.py", "fileio.py"],
+from bake import codeversion
+from bake.cache import INFO_DIGEST, STALE_TMP_SECONDS, EntryCache, canonical, sha256_bytes, sha256_file  # noqa: F401
+
+# The modules each kind of node runs: the roots of its code version (bake/codeversion.py: the
+# key hashes their import closure, computed from the imports, never a file list). A write or
+# target node's roots are the modules its function below imports. The product registry will
+# give the product kinds' roots; this is the one place until then.
+PRODUCT_ROOTS = {
+    "source": ("bake.ingest",),
+    "convert": ("bake.products.convert", "bake.resample"),
+    "specular": ("bake.products.specular", "bake.products.irradiance"),  # the chain carries the source's SH
+    "irradiance": ("bake.products.irradiance",),
+    "dfg": ("bake.products.dfg",),
+    "ltc": ("bake.products.ltc",),
 }
-STALE_TMP_SECONDS = 3600
+WRITER_FUNCTIONS = {"write": "write_product", "target": "write_target"}
 
 
-def _file_for(rel):
-    if rel.startswith("kernels/"):
-        spec = importlib.util.find_spec("bake.kernels")
-        return Path(list(spec.submodule_search_locations)[0]) / rel[len("kernels/"):]
-    return Path(bake.__file__).parent / rel
-
-
-_code_cache = {}
+def code_roots(kind):
+    """The root modules of a node kind's code version."""
+    if kind in WRITER_FUNCTIONS:
+        return codeversion.function_imports(__name__, WRITER_FUNCTIONS[kind])
+    roots = PRODUCT_ROOTS.get(kind, (f"bake.products.{kind}",))  # a product folder the list does not name
+    # a product package's `product` module (what the registry loads by a computed name)
+    return roots + tuple(f"{r}.product" for r in roots if codeversion.file_of(f"{r}.product") is not None)
 
 
 def code_version(kind):
-    """bake.__version__ + sha256 over the kind's source files (and this file): the code part of a key."""
-    if kind not in _code_cache:
-        h = hashlib.sha256(bake.__version__.encode())
-        for rel in sorted(set(CODE[kind])) + ["pipeline/graph.py"]:
-            p = _file_for(rel)
-            h.update(rel.encode())
-            h.update(p.read_bytes() if p.exists() else b"<missing>")
-        _code_cache[kind] = f"{bake.__version__}+{h.hexdigest()[:16]}"
-    return _code_cache[kind]
-
-
-def canonical(obj):
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
-
-
-def sha256_bytes(data):
-    return hashlib.sha256(data).hexdigest()
-
-
-def sha256_file(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """bake.__version__ + a hash of the import closure of the kind's roots and of this file (the
+    dispatcher that runs them): the code part of a key. Cached per process."""
+    return codeversion.code_version(code_roots(kind), own=(__name__,))
 
 
 # ------------------------------------------------------------------------------------ nodes
@@ -196,132 +172,22 @@ def default_cache_dir():
     return cache_dir() / "products"
 
 
-INFO_DIGEST = "info_sha256"  # info.json's own checksum: sha256 of canonical() of the rest of it
+class Cache(EntryCache):
+    """The product graph's entries (bake.cache.EntryCache), in $BAKE_CACHE_DIR/products, bounded
+    by $BAKE_PRODUCT_CACHE_BYTES (default PRODUCT_CACHE_BYTES)."""
 
-
-class Cache:
-    """Content-addressed entries; see the module docstring for the atomicity argument.
-
-    Everything an entry serves is verified before it is used: info.json carries the sha256 of its
-    own canonical JSON (INFO_DIGEST) and lists the sha256 of every other file, and the entry must
-    hold exactly those files. `get` reads and verifies an entry once, `info` then serves that
-    verified copy (never a second read that could differ); a damaged entry is moved aside and
-    computed again, never an error."""
-
-    def __init__(self, root=None):
-        self.root = Path(root) if root is not None else default_cache_dir()
-        self.tmp = self.root / "tmp"
-        self._served = {}  # key -> the info verified by get() or written by put() in this process
-        try:
-            self.tmp.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise BakeError(self.root, f"cannot create the cache folder: {exc.strerror or exc}") from None
-        self._sweep()
-
-    def _sweep(self):
-        from bake import fileio
+    def __init__(self, root=None, budget=None):
         from bake.runtime import cache_dir
 
-        # entries being built by a process that is gone (kill -9) at once, and the temporaries of
-        # the cache files a run may not write again (a plan or procedural rendering whose product
-        # entry was completed before the kill)
-        for folder in (self.tmp, cache_dir() / "plans", cache_dir() / "procedural"):
-            fileio.sweep(folder)
-        now = time.time()
-        for p in self.tmp.iterdir():
-            with contextlib.suppress(OSError):
-                if now - p.stat().st_mtime > STALE_TMP_SECONDS:
-                    shutil.rmtree(p, ignore_errors=True)
+        if budget is None:
+            budget = int(os.environ.get("BAKE_PRODUCT_CACHE_BYTES", PRODUCT_CACHE_BYTES))
+        # sweep too the temporaries of the cache files a run may not write again (a plan or
+        # procedural rendering whose product entry was completed before a kill)
+        super().__init__(Path(root) if root is not None else default_cache_dir(), budget=budget,
+                         sweep=(cache_dir() / "plans", cache_dir() / "procedural"))
 
-    def path(self, key):
-        return self.root / key[:2] / key
 
-    def get(self, key):
-        """The entry folder if it is present and intact, else None (a damaged one is moved aside)."""
-        p = self.path(key)
-        self._served.pop(key, None)
-        for stray in (p.parent, p):  # a file where a folder belongs (hand-made, foreign) is damage too
-            if os.path.lexists(stray) and not stray.is_dir():
-                self._move_aside(stray, key)
-                return None
-        if not os.path.lexists(p):
-            return None
-        doc = self._verified(key)
-        if doc is not None:
-            self._served[key] = doc
-            return p
-        self._move_aside(p, key)
-        return None
-
-    def _verified(self, key):
-        """The info an entry serves if the entry is intact, else None: info.json parses, its own
-        digest matches its content, it names `key`, and the folder holds exactly the files it
-        lists (plus itself), each with its sha256."""
-        p = self.path(key)
-        try:
-            doc = json.loads((p / "info.json").read_text(encoding="utf-8"))
-            digest = doc.pop(INFO_DIGEST)
-            if digest != sha256_bytes(canonical(doc).encode()) or doc["key"] != key:
-                return None
-            hashes = doc["hashes"]
-            present = {f.relative_to(p).as_posix() for f in p.rglob("*") if f.is_symlink() or not f.is_dir()}
-            if present != {*hashes, "info.json"}:  # a file missing, or one nothing lists
-                return None
-            if not all(sha256_file(p / rel) == want for rel, want in hashes.items()):
-                return None
-        except (OSError, ValueError, KeyError, TypeError, AttributeError):  # unreadable, not JSON, not a dict
-            return None
-        return doc
-
-    def _move_aside(self, p, key):
-        with contextlib.suppress(OSError):
-            os.rename(p, self.tmp / f"damaged-{key[:12]}-{uuid.uuid4().hex[:8]}")
-
-    def info(self, key):
-        """The entry's info as verified by get() or written by put() in this process (read and
-        checked once, then served from memory); an entry not seen yet is verified now."""
-        doc = self._served.get(key)
-        if doc is None:
-            if self.get(key) is None:
-                raise BakeError(self.path(key), "cache entry is missing or damaged (expected an entry get() or put() "
-                                                "has verified)")
-            doc = self._served[key]
-        return copy.deepcopy(doc)
-
-    def put(self, key, fill, replace=False):
-        """Build an entry: `fill(folder) -> info dict` writes the files; info.json (with their hashes)
-        is written last, then the folder is renamed into place. Returns the entry folder."""
-        from bake import fileio
-
-        work = fileio.make_temp_dir(self.tmp, key[:12])  # named after its process: swept once that is gone
-        try:
-            info = fill(work) or {}
-            hashes = {}
-            for f in sorted(work.rglob("*")):
-                if f.is_file():
-                    hashes[f.relative_to(work).as_posix()] = sha256_file(f)
-            # served as it reads back from info.json (keys sorted: writers iterate some of them)
-            info = json.loads(json.dumps({**info, "key": key, "hashes": hashes}, sort_keys=True))
-            digest = sha256_bytes(canonical(info).encode())
-            (work / "info.json").write_text(json.dumps({**info, INFO_DIGEST: digest}, indent=1, sort_keys=True),
-                                            encoding="utf-8")
-            final = self.path(key)
-            final.parent.mkdir(parents=True, exist_ok=True)
-            if replace and final.exists():
-                with contextlib.suppress(OSError):
-                    os.rename(final, self.tmp / f"old-{key[:12]}-{uuid.uuid4().hex[:8]}")
-            try:
-                os.rename(work, final)
-            except OSError:
-                if not (final / "info.json").exists():
-                    raise
-                shutil.rmtree(work, ignore_errors=True)  # another run built the same entry first
-                info = self._verified(key) or info  # its info (same files, its own timings)
-            self._served[key] = info
-            return final
-        except BaseException:
-            shutil.rmtree(work, ignore_errors=True)
-            raise
+PRODUCT_CACHE_BYTES = 8 << 30
 
 
 # ------------------------------------------------------------------------------- products

@@ -544,3 +544,25 @@ def test_scene_overrange_reaches_every_planned_image(tmp_path, policy):
     for p in exrs:
         px = oiio.ImageBuf(str(p)).get_pixels(oiio.FLOAT)
         assert np.isfinite(px).all() and px.max() <= 65504.0, p
+
+
+def test_generated_cli_options_offer_what_a_config_offers():
+    """Options generated from a product's Settings (bake.cli.commands._common.product_options) have
+    the setting's choices and, unless the CLI overrides it, its default."""
+    import dataclasses
+    import importlib
+
+    import click
+
+    from bake.products import get
+
+    cases = {"dfg": ("dfg", ["size", "kind"]), "ltc": ("ltc", ["size"]), "specular": ("specular", ["layout"])}
+    for command, (product, names) in cases.items():
+        cmd = importlib.import_module(f"bake.cli.commands.{command}").command
+        params = {p.name: p for p in cmd.params}
+        fields = {f.name: f for f in dataclasses.fields(get(product).Settings)}
+        for n in names:
+            meta = fields[n].metadata["bake"]
+            if meta["choices"] is not None:
+                assert isinstance(params[n].type, click.Choice) and tuple(params[n].type.choices) == meta["choices"]
+            assert params[n].default == fields[n].default, (command, n)

@@ -69,3 +69,32 @@ class OutputPath(click.ParamType):
             raise BakeError(value, f"is {what} (expected a regular file to write, or a new name)")
         check_writable(value)
         return value
+
+
+def product_options(product, *names, **overrides):
+    """click options generated from a product's Settings fields (bake.products): `--min-size` for
+    `min_size`, its type or choices, default and help come from the setting, so the CLI and a
+    config offer the same values. `overrides[name]` replaces what differs on the command line (a
+    CLI default where the config's comes from a preset, a longer help). Ranges stay with the
+    product's validate(), so an out-of-range value is the same `error:` (exit 1) in both."""
+    def decorate(f):
+        import dataclasses
+
+        from bake.products import get
+
+        fields = {fl.name: fl for fl in dataclasses.fields(get(product).Settings)}
+        for name in reversed(names):
+            fl = fields[name]
+            meta = fl.metadata["bake"]
+            kw = {"default": fl.default_factory() if fl.default_factory is not dataclasses.MISSING else fl.default,
+                  "help": meta["help"]}
+            if meta["choices"] is not None:
+                kw["type"] = click.Choice(meta["choices"])
+            elif meta["type"] in ("integer", "number"):
+                kw["type"] = int if meta["type"] == "integer" else float
+            kw.update(overrides.get(name, {}))
+            kw.setdefault("show_default", kw["default"] is not None)
+            f = click.option("--" + name.replace("_", "-"), name, **kw)(f)
+        return f
+
+    return decorate

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from bake.cli.commands._common import OutputPath
+from bake.cli.commands._common import OutputPath, product_options
 from bake.cli.commands._output import OVERRANGE_HELP
 from bake.errors import ConfigError
 from bake.writers.packing import OVERRANGE_POLICIES
@@ -24,11 +24,12 @@ from bake.products.dfg.write import (EXTS, FOUR_CHANNEL, TEXTURE_EXTS, TEXTURE_F
 
 @click.command()
 @click.argument("out", type=OutputPath())
-@click.option("--size", default=dfg.DEFAULT_SIZE, show_default=True, help="Table width = height (texels).")
-@click.option("--samples", default=dfg.DEFAULT_SAMPLES, show_default=True,
-              help="Integrand evaluations per texel: a product Gauss-Legendre rule of round(sqrt(samples / 3)) "
-                   "nodes per axis (bake.products.dfg), not random or Hammersley points.")
-@click.option("--kind", type=click.Choice(dfg.KINDS), default="all", show_default=True)
+@product_options("dfg", "size", "samples", "kind",
+                 size={"help": "Table width = height (texels)."},
+                 samples={"default": dfg.DEFAULT_SAMPLES,  # a config takes it from its quality preset
+                          "help": "Integrand evaluations per texel: a product Gauss-Legendre rule of "
+                                  "round(sqrt(samples / 3)) nodes per axis (bake.products.dfg), not random or "
+                                  "Hammersley points."})
 @click.option("--format", "fmt", type=click.Choice(TEXTURE_FORMATS), default=None,
               help=".ktx2 / .dds texel format [default: rg16f for 1-2 channels, rgba16f for kind all]; "
                    ".exr: rgba16f (half, default) or rgba32f (float).")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from bake.cli.commands._common import OutputPath
+from bake.cli.commands._common import OutputPath, product_options
 
 from bake.cli.commands._output import overrange_option
 from bake.products import ltc
@@ -25,7 +25,7 @@ from bake.products.ltc.write import TABLE_EXTS, TEXTURE_EXTS, write_tables  # no
 
 @click.command()
 @click.argument("out", type=OutputPath())
-@click.option("--size", default=ltc.DEFAULT_SIZE, show_default=True, help="Table width = height (texels).")
+@product_options("ltc", "size", size={"help": "Table width = height (texels)."})
 @click.option("--format", "fmt", type=click.Choice(["rgba32f", "rgba16f"]), default="rgba32f", show_default=True,
               help="Texel format of .exr / .dds / .ktx2 outputs.")
 @overrange_option

@@ -29,7 +29,7 @@ from pathlib import Path
 import click
 
 from bake import runtime
-from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input
+from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input, product_options
 from bake.cli.commands._output import OVERRANGE_HELP
 from bake.errors import ConfigError
 from bake.products import specular as spec
@@ -60,7 +60,7 @@ def _parse_rotation(text):
 @click.argument("src", metavar="IN", type=InputSpec())
 @click.argument("out", metavar="OUT", type=OutputPath())
 @click.option("--size", type=click.IntRange(min=1), required=True, help="Face width of mip 0.")
-@click.option("--layout", type=click.Choice(spec.LAYOUTS), default="cube", show_default=True)
+@product_options("specular", "layout")
 @click.option("--lobe", type=click.Choice(spec.LOBES), default="ggx", show_default=True,
               help="ggx: specular; charlie: sheen (Estevez & Kulla 2017); lambert: cosine.")
 @click.option("--quality", type=click.Choice(tuple(spec.QUALITY)), default="production", show_default=True,

@@ -24,7 +24,7 @@ class Specular(BaseProduct):
         layout: str = setting("cube", choices=sp.LAYOUTS)
         lobe: str = setting("ggx", choices=sp.LOBES)
         quality: str = setting(fill=False, schema={"$ref": "#/$defs/quality"})  # the run's preset (resolve)
-        samples: int = setting(type="integer", minimum=1, maximum=1 << 20)
+        samples: int = setting(type="integer", minimum=1, maximum=sp.SAMPLES_MAX)
         min_size: int = setting(1, type="integer", minimum=1)
         mapping: str = setting("linear", choices=tuple(sp.MAPPINGS))
         first_mip: int = setting(0, type="integer", minimum=0, help="Drop the sharpest mips: bake levels first_mip.. "

@@ -206,152 +206,34 @@ def _load_npz(folder):
         return {k: z[k] for k in z.files}
 
 
-def _mean_error(levels, source):
-    """Relative change of the sphere-mean luminance per level from the source's: a normalised,
-    rotation-invariant lobe (and a resampling) preserves it, so any change is error."""
-    luma = source.luma()
-    ref = float(np.dot(source.mean_radiance(), luma))
-    out = []
-    for env in levels:
-        m = float(np.dot(env.mean_radiance(), luma))
-        out.append(round(abs(m - ref) / ref, 6) if ref > 0 else 0.0)
-    return out
-
-
 def compute_product(node, env, folder):
-    """Run one product into `folder`; returns its info (metadata, error estimate, timings)."""
-    s = node.settings
+    """Run one product (bake.products registry, by the node's kind) into `folder`; returns its
+    info (metadata, error estimate, timings)."""
+    from bake import products
+
     t0 = time.perf_counter()
-    if node.kind == "convert":
-        from bake.resample import resample
-
-        layout = "cube" if s["to"] in ("hcross", "vcross", "hstrip", "vstrip", "faces") else s["to"]
-        out = resample(env, layout, s["size"])
-        _save_npz(folder, {"data": out.data})
-        meta = {"layout": layout, "to": s["to"], "size": s["size"]}
-        error = {"metric": "relative change of the sphere-mean luminance", "value": _mean_error([out], env)[0]}
-    elif node.kind == "specular":
-        from bake.products import specular as sp
-
-        full = sp.level_sizes(s["size"], s["layout"], s["min_size"])
-        k = s["first_mip"]
-        rough = sp.level_roughness(len(full), s["mapping"])
-        chain = sp.prefilter(env, full[k], layout=s["layout"], lobe=s["lobe"], quality=s["quality"], samples=s.get("samples"),
-                             min_size=s["min_size"], mapping=s["mapping"], roughness=rough[k:] if k else None)
-        # The input's radiance SH (L2) travels with the chain: an engine target without an
-        # irradiance product still carries the SH that `bake specular OUT.ktx2` would give it.
-        from bake.products.irradiance import sh_project
-
-        _save_npz(folder, {**{f"level{i}": lev.data for i, lev in enumerate(chain.levels)},
-                           "sh": np.asarray(sh_project(env, 2, sp.SH_FRAME), np.float64)})
-        meta = {**chain.meta(), "first_mip": k, "full_sizes": full}
-        error = {"metric": "relative change of the sphere-mean luminance per level (a normalised lobe preserves it)",
-                 "values": _mean_error(chain.levels, env)}
-    elif node.kind == "irradiance":
-        from bake.products import irradiance as P
-
-        names = P.parse_bases(s["bases"])
-        settings = P.Settings(window=s["window"], frame=s["frame"], normal=tuple(s["normal"]), size=s["size"],
-                              sg_sharpness=s.get("sg_sharpness"))
-        results, ctx = P.bake(env, names, settings, exact=s["report"])
-        maps = {f"map_{n}": results[n].envmap.data for n in names if n in P.MAP_BASES}
-        _save_npz(folder, maps)
-        meta = {"layout": env.layout, "size": [env.width, env.height], "frame": s["frame"],
-                "frame_matrix": P.frame_matrix(s["frame"]).tolist(),
-                "units": "irradiance E = int L max(n.w, 0) dw, not divided by pi (radiance where named)",
-                "bases": {n: r.data for n, r in results.items()}, "maps": {n: results[n].envmap.layout for n in names if n in P.MAP_BASES}}
-        error = None
-        if s["report"]:
-            rows = P.report(ctx, results)
-            error = {"metric": "relative RMSE of E against the exact convolution",
-                     "values": {r["basis"]: round(r["rel_rmse"], 6) for r in rows if r["basis"] != "exact"}}
-    elif node.kind == "dfg":
-        from bake.products import dfg
-
-        table, meta = dfg.build(size=s["size"], samples=s["samples"], kind=s["kind"])
-        meta = {k: v for k, v in meta.items() if k != "seconds"}  # timings go to the run report
-        _save_npz(folder, {"table": table})
-        error = None
-    elif node.kind == "ltc":
-        from bake.pipeline.config import ltc_available
-
-        if not ltc_available():
-            raise ConfigError(node.name, "LTC tables are not available in this build (bake/products/ltc.py is missing)")
-        from bake.products import ltc
-
-        ltc1, ltc2, meta, extra = ltc.build(size=s["size"])
-        meta = {k: v for k, v in meta.items() if k not in ("seconds", "fit_seconds")}
-        _save_npz(folder, {"ltc_1": ltc1, "ltc_2": ltc2})
-        obj = np.asarray(extra.get("objective", np.zeros(1)), np.float64)
-        error = {"metric": "LTC fit objective, max over the table", "value": float(np.nanmax(obj))}
-    else:
-        raise BakeError(node.name, f"unknown product kind {node.kind!r}")
+    product = products.get(node.kind, node.name)
+    arrays, meta, error = product.build(node.settings, env)
+    _save_npz(folder, arrays)
     return {"node": node.name, "kind": node.kind, "settings": node.settings, "meta": meta, "error": error,
             "seconds": round(time.perf_counter() - t0, 4)}
 
 
 def _chain_from(entry, info):
-    from bake.envmap import EnvMap
-    from bake.products.specular import SpecularChain
+    """The SpecularChain of a specular cache entry."""
+    from bake import products
 
-    m = info["meta"]
-    data = _load_npz(entry)
-    levels = [EnvMap(m["layout"], data[f"level{i}"]) for i in range(len(m["sizes"]))]
-    return SpecularChain(layout=m["layout"], lobe=m["lobe"], mapping=m["mapping"], quality=m["quality"], levels=levels,
-                         roughness=m["roughness"], alpha=m["alpha"], samples=m["samples"], source_size=m["source_size"])
+    return products.get("specular").load(_load_npz(entry), info["meta"])
 
 
 def write_product(node, entry, info, folder, source_label=None):
     """Write a product's own output from its cache entry into `folder`/files/<path>, through the
-    writers' range policy (the product's `overrange`, and `format` for EXR pixels)."""
-    from bake.envmap import EnvMap
+    product's writers and their range policy (the product's `overrange`, and `format` for EXR pixels)."""
+    from bake import products
 
-    rel = node.settings["path"]
-    out = folder / "files" / rel
+    out = folder / "files" / node.settings["path"]
     out.parent.mkdir(parents=True, exist_ok=True)
-    kind = info["kind"]
-    m = info["meta"]
-    overrange = node.settings.get("overrange", "error")
-    fmt = node.settings.get("pixel_format")
-    if kind == "convert":
-        from bake.writers.envmap import write_envmap
-
-        env = EnvMap(m["layout"], _load_npz(entry)["data"])
-        packing = m["to"] if m["layout"] == "cube" and m["to"] != "cube" else None
-        write_envmap(str(out), env, packing=packing, fmt=fmt, overrange=overrange)
-    elif kind == "specular":
-        from bake.cli.commands.specular import write_chain
-
-        write_chain(str(out), _chain_from(entry, info), packing=node.settings.get("packing"), fmt=fmt, overrange=overrange)
-    elif kind == "irradiance":
-        from bake.cli.commands import irradiance as cmd
-        from bake.writers import tables
-        from bake.writers.envmap import write_envmap
-
-        doc = {"input": source_label or "", **{k: v for k, v in m.items() if k != "maps"}}
-        data = _load_npz(entry)
-        for name, layout in m["maps"].items():
-            target = out.with_name(f"{out.stem}.{name}.exr")
-            write_envmap(str(target), EnvMap(layout, data[f"map_{name}"]), fmt=fmt, overrange=overrange)
-            doc["bases"][name]["file"] = target.name
-        if out.suffix == ".json":
-            tables.write_json(out, doc)
-        else:
-            arrays, notes = cmd.header_arrays(doc)
-            tables.write_c_header(out, cmd.HEADER_NAME, arrays, cmd.header_conventions(doc, notes))
-    elif kind == "dfg":
-        from bake.cli.commands.dfg import write_table
-
-        write_table(out, _load_npz(entry)["table"], m, name=f"bake_dfg_{m['kind']}")
-    elif kind == "ltc":
-        from bake.writers import tables
-
-        data = _load_npz(entry)
-        if out.suffix == ".json":
-            tables.write_json(out, {**m, "ltc_1": data["ltc_1"], "ltc_2": data["ltc_2"]})
-        else:
-            conv = "\n".join(f"{k}: {v}" for k, v in m["conventions"].items())
-            tables.write_c_header(out, "bake_ltc", {"ltc_1": data["ltc_1"], "ltc_2": data["ltc_2"]}, conv)
+    products.get(info["kind"], node.name).write(out, _load_npz(entry), info["meta"], node.settings, source_label)
     return {"node": node.name, "kind": "write", "settings": node.settings}
 
 

@@ -25,18 +25,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bake.errors import ConfigError
+from bake.pipeline.presets import DEFAULT_QUALITY, QUALITY_PRESETS  # noqa: F401 (the config's presets)
 from bake.products import option_check
 
 SCHEMA_PATH = Path(__file__).with_name("schema") / "config.schema.json"  # the committed copy of schema()
-
-# Quality presets: what `quality = ...` means for each product that has a cost/accuracy knob.
-# specular: bake.products.specular.QUALITY names; dfg: integrand evaluations per texel (Gauss-Legendre).
-QUALITY_PRESETS = {
-    "draft": {"specular": "draft", "dfg_samples": 192},
-    "production": {"specular": "production", "dfg_samples": 768},
-    "reference": {"specular": "reference", "dfg_samples": 12288},
-}
-DEFAULT_QUALITY = "production"
 
 # Defaults filled into every product come from its Settings dataclass (bake.products); the cache keys
 # on the filled values, so `size = 128` written out and left to default hash the same.

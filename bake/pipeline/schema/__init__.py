@@ -31,7 +31,7 @@ def generate(products=None):
     """The whole schema as a dict: fixed parts + the registry's product fragments."""
     from bake import products as registry
     from bake.ingest import FROM_CHOICES, NONFINITE_POLICIES, WORKING_SPACES
-    from bake.pipeline.config import QUALITY_PRESETS
+    from bake.pipeline.presets import QUALITY_PRESETS
     from bake.writers.packing import OVERRANGE_POLICIES
 
     products = registry.registry() if products is None else products

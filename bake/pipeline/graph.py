@@ -9,27 +9,31 @@
 Kinds of node:
   source    an environment; never cached (reading is cheap), keyed by the bytes of its file(s)
             (or its procedural spec) and its ingest settings.
-  product   convert / specular / irradiance / dfg / ltc: arrays (data.npz) + metadata (info.json).
+  product   one per registered product (bake.products: convert, specular, irradiance, dfg, ltc):
+            arrays (data.npz) + metadata (info.json), computed and written by the product itself.
   write     a product's own output file(s); target: an engine file combining products.
 
 Key of a node = sha256 of {kind, settings, keys of its inputs, code version}, where the code version
-is bake.__version__ plus the sha256 of the source files the kind runs (CODE below). Changing one
-setting therefore changes that node's key and the keys of everything downstream, and nothing else.
+is bake.codeversion.code_version of the node kind's root modules (`code_roots`): the hash of every
+project module in their import closure (read statically, never a hand-kept list; the CLI is never
+in a key). Changing one setting, or one module a node runs, changes that node's key and the keys of
+everything downstream, and nothing else.
 
-Cache layout (default $BAKE_CACHE_DIR/products, else ~/.cache/bake/products):
+Cache layout (bake.cache.EntryCache; default $BAKE_CACHE_DIR/products, else ~/.cache/bake/products):
     <root>/<key[:2]>/<key>/info.json, data.npz, files/...   one entry per node
     <root>/tmp/                                             entries being built
-An entry is built in a fresh folder under tmp/ and renamed into place in one os.rename, so it is
-either complete or absent: a run killed mid-write leaves only a stray tmp folder (removed by a
-later run once it is an hour old). info.json lists the sha256 of every file in the entry and carries
-the sha256 of its own canonical JSON (so the metadata it serves, the irradiance coefficients
-among them, is checked too); both are checked on every read, and a damaged entry is moved aside
-and rebuilt. Two runs that build the same
-entry at once both succeed: the second rename finds the entry present and drops its own copy
-(the bytes are the same, see the determinism note in docs/pipeline.md). No lock is needed.
+An entry is built in a temporary folder under tmp/ named after its process and renamed into place
+in one os.rename, so it is either complete or absent: a run killed mid-write leaves only a stray
+folder, which a later run removes once its process is gone (bake.fileio.sweep). info.json lists
+the sha256 of every file in the entry and carries the sha256 of its own canonical JSON (so the
+metadata it serves, the irradiance coefficients among them, is checked too); both are checked on
+every read, and a damaged entry is moved aside and rebuilt. Two runs that build the same entry at
+once both succeed: the second rename finds the entry present and drops its own copy (the bytes are
+the same, see the determinism note in docs/pipeline.md). No lock is needed.
 
-Outputs are copied from cache entries with bake.fileio.write_bytes (temp file + rename); a file
-whose bytes already match is not rewritten, so its mtime stays (make stays incremental).
+Outputs are copied from cache entries as one set (bake.fileio.atomic_set: every changed file and
+then the manifest); a file whose bytes already match is not rewritten, so its mtime stays (make
+stays incremental).
 """
 
 import contextlib

@@ -1,9 +1,9 @@
-# bake: make install | demo | report | test | bench | examples | lint
+# bake: make install | demo | report | test | test-fast | bench | examples | lint
 PY ?= .venv/bin/python
 BAKE ?= .venv/bin/bake
 OUT ?= out
 
-.PHONY: install demo report test bench bench-convert bench-specular bench-irradiance bench-brdf bench-ltc examples lint clean
+.PHONY: install demo report test test-fast bench bench-convert bench-specular bench-irradiance bench-brdf bench-ltc examples lint clean
 
 install: .venv/installed
 .venv/installed: pyproject.toml
@@ -30,6 +30,12 @@ report: install
 
 test: install
 	$(PY) -m pytest -q tests
+
+# Everything but the end-to-end tests marked slow (kill-and-rerun faults, the report, the
+# validators, the production error bounds), on two pytest-xdist workers; select a stage or a
+# product with e.g. `$(PY) -m pytest -m writers tests`.
+test-fast: install
+	$(PY) -m pytest -q -n 2 -m "not slow" tests
 
 bench: bench-convert bench-specular bench-irradiance bench-brdf bench-ltc
 

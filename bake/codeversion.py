@@ -30,11 +30,11 @@ re-key nothing), and `bake.progress` (the progress reporter: it prints, it never
 The closure never enters an excluded module through an import. A root may still name one
 explicitly (write nodes, while some writers still live in command modules): it contributes its
 own source and the closure of its imports outside the excluded set, never its parent package
-or other CLI modules. tests/test_cache_keys.py runs every product under a profiler and proves
+or other CLI modules. tests/pipeline/test_cache_keys.py runs every product under a profiler and proves
 that each project module that executed while computing it is in its closure.
 
 The closure and its digest are computed once per process per set of roots (~ms; measured in
-tests/test_cache_keys.py); `_read_source` is the one place a module's bytes are read.
+tests/pipeline/test_cache_keys.py); `_read_source` is the one place a module's bytes are read.
 """
 
 import ast

@@ -10,7 +10,7 @@ from bake import layouts
 # CIE Y of one unit of each primary of a working space: the Y row of its RGB -> XYZ matrix, keyed
 # by the working-space names bake.ingest records in EnvMap.meta["working_space"]. Rec. 709
 # (sRGB primaries, D65): ITU-R BT.709; ACEScg (AP1 primaries, ACES white): Academy S-2014-004.
-# tests/test_ingest_cli.py checks the ACEScg row against OpenColorIO's own conversion.
+# tests/ingest/test_ingest_cli.py checks the ACEScg row against OpenColorIO's own conversion.
 REC709 = "Linear Rec.709 (sRGB)"
 LUMA = {
     REC709: np.array([0.2126, 0.7152, 0.0722]),

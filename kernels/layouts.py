@@ -59,7 +59,7 @@ def one_inside(face: int, u: float, v: float):
 def atan2_fast(y: float, x: float):
     """atan2(y, x) in [-pi, pi] to ~1.3e-7 rad (float32 evaluation; 3.7e-8 in exact arithmetic):
     t = min/max(|x|, |y|) in [0, 1] (the only division) and atan(t) = t P(t^2), P of degree 7
-    fitted minimax on [0, 1] (Lawson's weighted least squares; measured by tests/test_resample.py
+    fitted minimax on [0, 1] (Lawson's weighted least squares; measured by tests/resample/test_resample.py
     against numpy's arctan2), then the octant by selects. One division and no range split: ~2x
     cheaper than reducing to [0, tan(pi/8)] (Cephes' atanf), which costs a second division."""
     ax = wp.abs(x)

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from tests.conftest import shared
-from tests.test_sh import EUCALYPTUS, GRACE_RH
+from tests.products.test_sh import EUCALYPTUS, GRACE_RH
+
+pytestmark = pytest.mark.slow  # end to end, several seconds each: `make test-fast` leaves it out
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -28,7 +30,7 @@ def run_bake(capsys, argv):
 
 
 # ------------------------------------------------------------------- docs/irradiance.md: frames
-# (cross, published table, scale as in tests/test_sh.py, the doc's stated worst error in rh / yup)
+# (cross, published table, scale as in tests/products/test_sh.py, the doc's stated worst error in rh / yup)
 CROSSES = [("cross/grace_cross.hdr", GRACE_RH, 127.96 / 10, 0.0050, 1.42),
            ("cross/rnl_cross.hdr", EUCALYPTUS, 9.99, 0.0031, 0.26)]
 

@@ -8,7 +8,7 @@
     kernels/brdf.py          the same functions as warp functions (float32), same float order
 
 Every sampler is a triad X_sample / X_pdf / X_invert (pbrt-v4 style); each pdf is a density with
-respect to solid angle. tests/test_brdf_library.py checks both sides against each other and
+respect to solid angle. tests/brdf/test_brdf_library.py checks both sides against each other and
 against the independent twin tests/reference/brdf_ref.py (pdf normalisation, round trips,
 chi-square goodness of fit of every sampler).
 

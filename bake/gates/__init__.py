@@ -16,6 +16,6 @@
   foresaw cannot overwrite an input either.
 
 The click parameter types in `bake.cli.commands._common` (`InputSpec`, `OutputPath`) put every
-command through both; `tests/test_hostile.py` checks that every command's IN and OUT arguments
+command through both; `tests/gates/test_hostile.py` checks that every command's IN and OUT arguments
 use them.
 """

@@ -16,7 +16,7 @@ What is here, and the method of each (deliberately different from the kernels in
   so along each azimuth psi it is one exact interval of rho; psi is split at every azimuth where the
   interval's end changes edge; Gauss-Legendre in psi and in beta, with rho = 2 s tan(beta), s the lobe
   width: the GGX lobe ~ rho / (s^2 + rho^2 / 4)^2 becomes smooth (~ sin beta cos beta) in beta, so the
-  rule stays accurate down to alpha = 1e-5. Convergence is checked in tests/test_ltc.py.
+  rule stays accurate down to alpha = 1e-5. Convergence is checked in tests/products/test_ltc.py.
 * `sphere_form_factor(z, len)`: the horizon-clipped form factor of a spherical cap, by quadrature over
   the cap (checked against the closed form of Snyder 1996 in the test).
 

@@ -151,7 +151,7 @@ For each product the quality knobs are swept; every setting's error is measured 
 and image panels (reference | baked | error heat map) for specular and irradiance, plus the
 area-light approximations of `bake.analysis.arealights` and a `bake preview` image when those modules
 are present. The default input is the built-in `procedural:sky`, so it runs with nothing
-downloaded. `--size small` runs in CI (tests/test_report.py); `--size full` gives the figures
+downloaded. `--size small` runs in CI (tests/analysis/test_report.py); `--size full` gives the figures
 below. Errors are deterministic (identical run to run and for any `$BAKE_THREADS`); times are
 best of N on a shared machine.
 

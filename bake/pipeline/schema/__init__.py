@@ -4,7 +4,7 @@ from its Settings dataclass). Every enum is taken from the constant the code che
 
 config.schema.json beside this file is the committed copy (for editors: taplo's
 `#:schema ./config.schema.json`); `bake schema --write` regenerates it and
-tests/test_schema_generated.py proves it equal to `generate()`. Validation uses `generate()`,
+tests/pipeline/test_schema_generated.py proves it equal to `generate()`. Validation uses `generate()`,
 so a product added as a folder is validated without touching this file.
 """
 

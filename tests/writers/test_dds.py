@@ -11,7 +11,7 @@ from bake.cli.commands.pattern import pattern_levels
 from bake.errors import FormatError
 from bake.writers.dds import dds_bytes, write_dds
 from bake.writers.texture import write_texture
-from test_packing import decode_b10g11r11, decode_e5b9g9r9, decode_half
+from tests.writers.test_packing import decode_b10g11r11, decode_e5b9g9r9, decode_half
 
 # DXGI / D3DFMT -> (texel bytes, channels, decoder)
 DXGI = {

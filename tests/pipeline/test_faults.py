@@ -24,7 +24,9 @@ import pytest
 
 from bake import fileio
 
-ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # end to end, several seconds each: `make test-fast` leaves it out
+
+ROOT = Path(__file__).resolve().parents[2]
 BAKE = [sys.executable, "-m", "bake"]
 SEED = 13
 KILLS = {"SIGKILL": signal.SIGKILL, "SIGTERM": signal.SIGTERM}

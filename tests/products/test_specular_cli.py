@@ -2,6 +2,7 @@
 one-line help from its source (bake/cli/__init__.py) instead of importing every command module, and
 `bake specular` overlaps warp's import with the read (bake.runtime.preload)."""
 
+import pytest
 import importlib
 import subprocess
 import sys
@@ -52,6 +53,7 @@ def test_preload_then_warp_initialises_once():
     assert wp is runtime.warp() and wp.is_cpu_available()
 
 
+@pytest.mark.slow
 def test_command_line_exit_status_and_files(tmp_path):
     # the real entry point leaves through os._exit: output flushed, file complete, status kept
     out = tmp_path / "spec.exr"

@@ -13,7 +13,7 @@ from bake.products import ltc
 from tests.reference import ltc_ref
 from tests.reference.brdf_ref import dfg_reference
 
-PUBLISHED = Path(__file__).resolve().parents[2] / "shared" / "reference" / "ltc_published"
+PUBLISHED = Path(__file__).resolve().parents[3] / "shared" / "reference" / "ltc_published"
 N = 64
 
 
@@ -58,6 +58,7 @@ def test_reference_albedo_matches_brdf_quadrature():
         assert abs(e - (A + B)) < 1e-5, (nov, r, e, A + B)
 
 
+@pytest.mark.slow
 def test_sphere_table_matches_quadrature():
     S = ltc.sphere_table(N)
     z = 2.0 * np.arange(N) / (N - 1) - 1.0
@@ -80,6 +81,7 @@ def test_sphere_table_matches_published(published):
 # ----------------------------------------------------------------------------- fit
 
 
+@pytest.mark.slow
 def test_small_alpha_limit(fitted):
     # As alpha -> 0 the GGX lobe is exactly an LTC: a tilt d of h moves l = reflect(v, h) by 2 d in
     # the plane of incidence and by 2 (n.v) d out of it, n.l, 4 v.h and V are constant to O(alpha),
@@ -193,6 +195,7 @@ def _band_errors(ltc1, ltc2, pub, lo, hi):
 CASES = [pytest.param(b, stat) for b in ltc_ref.BANDS for stat in (50, 90)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("band,stat", CASES, ids=[f"r{c.values[0][0]:.1f}-p{c.values[1]}" for c in CASES])
 def test_polygon_shading_not_worse_than_published(fitted, published, band, stat):
     # The bar: median and 90th percentile of the relative polygon-shading error no worse than

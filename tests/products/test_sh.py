@@ -15,7 +15,7 @@ from bake.products import irradiance as I
 from bake.resample import directions
 from tests.reference import irradiance_ref as R
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
 # float32 texel directions and radiance feed the float64 sums: 1e-6 relative of the largest
 # coefficient covers their rounding (measured worst 2e-7).
@@ -167,6 +167,7 @@ PROBES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.data
 @pytest.mark.parametrize("name,from_layout,table,scale,frame,tol", PROBES, ids=[p[0] for p in PROBES])
 def test_published_coefficients(name, from_layout, table, scale, frame, tol):

@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # end to end, several seconds each: `make test-fast` leaves it out
+
 BAKE = [sys.executable, "-m", "bake"]
 GOOD = ('[bake]\nquality = "draft"\n{extra}[sources.sky]\ninput = "procedural:uniform:size=16"\n'
         '[products.dfg]\ntype = "dfg"\nsize = 8\nsamples = 48\noutput = "dfg.json"\n')

@@ -25,7 +25,7 @@ from bake.products import specular as S
 from bake.products.irradiance import gltf_irradiance_coefficients, sh_project
 from bake.writers.image import write_image
 
-VALIDATORS = Path(__file__).resolve().parents[1].parent / "shared" / "validators"
+VALIDATORS = Path(__file__).resolve().parents[2].parent / "shared" / "validators"
 VALIDATORS_HOME = Path(os.environ.get("VALIDATORS_HOME", Path.home() / ".cache" / "ibl-validators"))
 HAVE_VALIDATORS = VALIDATORS_HOME.is_dir() and (VALIDATORS / "validate_ktx2.sh").is_file()
 

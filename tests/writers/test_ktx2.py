@@ -16,7 +16,7 @@ from bake.cli.commands.pattern import pattern_levels
 from bake.errors import BakeError, FormatError
 from bake.writers.ktx2 import IDENTIFIER, ktx2_bytes, write_ktx2
 from bake.writers.texture import write_texture
-from test_packing import decode_b10g11r11, decode_e5b9g9r9, decode_half
+from tests.writers.test_packing import decode_b10g11r11, decode_e5b9g9r9, decode_half
 
 # vkFormat -> (typeSize, texel bytes, channels, decoder of one level's bytes to (..., channels))
 SPEC = {

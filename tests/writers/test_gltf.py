@@ -173,7 +173,7 @@ def test_filament_sh_constant_environment():
 
 def test_write_for_target_metadata(tmp_path):
     from bake.writers.targets import write_for_target
-    from test_ktx2 import read_ktx2
+    from tests.writers.test_ktx2 import read_ktx2
 
     out = tmp_path / "f.ktx2"
     write_for_target(out, "generic-ktx2", pattern_levels(4), irradiance_sh=np.ones((9, 3)), roughness=[0, 0.5, 1])

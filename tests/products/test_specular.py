@@ -12,7 +12,7 @@ from bake.products import specular as S
 from bake.resample import directions
 from reference import specular_ref as ref
 
-DATA = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "latlong")
+DATA = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "data", "latlong")
 
 # Tolerances
 PRODUCTION_RMSE = 0.01  # the bound on relative RMSE per mip at `production`
@@ -121,6 +121,7 @@ def test_level_face_taps_match_chain_bilinear(layout):
     np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=TAP_RTOL, atol=1e-6 * float(np.abs(src.data).max()))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("taps", ["bilinear", "trilinear"])
 def test_both_taps_meet_production_error(taps):
     # The stochastic level (one bilinear tap at floor(lod + xi)) has the trilinear read as its
@@ -170,6 +171,7 @@ def test_exact_kernel_matches_numpy_twin(lobe):
         np.testing.assert_allclose(got.data, want, rtol=TWIN_RTOL, err_msg=f"{lobe} level {lev}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lobe", S.LOBES)
 def test_production_error_procedural_sun(lobe):
     src = sky_sun(64)
@@ -223,6 +225,7 @@ def test_constant_environment(layout, lobe):
         np.testing.assert_allclose(env.data, np.broadcast_to(c, env.data.shape), rtol=CONST_RTOL, err_msg=f"level {lev}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lobe", S.LOBES)
 def test_mean_radiance_kept(lobe):
     # A bright but resolved sun: with a 1e5 sun a 2x2 face samples the convolved sun at so few

@@ -13,7 +13,7 @@ import bake.products
 from bake import products
 from bake.errors import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 TOY = textwrap.dedent('''
     """A toy product for tests: a constant table of `size` x `size` texels."""

@@ -25,7 +25,7 @@ from bake.errors import FormatError
 from bake.writers import packing as P
 from bake.writers.image import write_image
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # ------------------------------------------------------------------------------ reading back

@@ -227,6 +227,7 @@ def test_plan_cache_stays_within_its_budget(monkeypatch):
     assert sum(p.nbytes for p in rs._plans.values()) <= rs.PLAN_CACHE_BYTES
 
 
+@pytest.mark.slow
 @pytest.mark.data
 def test_cross_and_angular_probe_agree():
     """The same scene as an HDR Shop cross and as an angular probe: their first and second

@@ -127,6 +127,7 @@ def test_exr_rejects_packed_formats_and_overrange(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_same_pixels_give_the_same_bytes(tmp_path):
     """OpenImageIO would stamp the wall clock into DateTime; the writers pin it, so two writes of
     the same levels a clock tick apart are byte-identical (the pipeline's cache relies on it)."""

@@ -20,7 +20,7 @@ from bake import codeversion, runtime
 from bake.pipeline import config as bake_config
 from bake.pipeline import graph
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 KINDS = ("source", "convert", "specular", "irradiance", "dfg", "ltc", "write", "target")
 PRODUCT_KINDS = ("convert", "specular", "irradiance", "dfg", "ltc")
 

@@ -16,7 +16,7 @@ from bake.products import irradiance as I
 from bake.resample import directions
 from tests.reference import irradiance_ref as R
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 COEFF_BASES = ["sh1", "sh2", "sh3", "sh4", "ambient_cube", "hl2", "hemisphere", "ahd", "sg12", "hbasis4", "hbasis6"]
 
 

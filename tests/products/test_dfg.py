@@ -18,6 +18,7 @@ def reference():
     return dfg_reference(NODES[None, :], NODES[:, None])
 
 
+@pytest.mark.slow
 def test_reference_converged():
     a = np.array(dfg_reference(NODES[None, ::3], NODES[::3, None]))
     b = np.array(dfg_reference(NODES[None, ::3], NODES[::3, None], n_u=40, n_phi=28))
@@ -35,6 +36,7 @@ def test_reference_matches_bruteforce():
         assert abs(A - a) < 2e-4 and abs(B - b) < 2e-4, (nov, r, A, a, B, b)
 
 
+@pytest.mark.slow
 def test_ggx_matches_reference_at_default_samples(reference):
     A, B, _ = dfg.dfg_values(NODES, NODES, dfg.DEFAULT_SAMPLES, cloth=False)
     for name, got, want in [("A", A, reference[0]), ("B", B, reference[1])]:

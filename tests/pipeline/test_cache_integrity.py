@@ -27,7 +27,7 @@ from bake import cli, runtime
 from bake.resample import store as plan_store
 from bake.ingest import procedural
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # ------------------------------------------------------------------------------ damage
@@ -454,6 +454,7 @@ def _child(tmp_path, cache, out):
     return proc, doc
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["byte flip in the object", "truncated .meta"])
 def test_damaged_kernel_is_compiled_again_end_to_end(damage, tmp_path):
     """Without the check, warp crashed (SIGSEGV, exit 139) on a flipped object byte and raised

@@ -222,7 +222,7 @@ def test_ground_truth_sphere_ggx_matches_cap_quadrature():
 
 def test_ground_truth_polygon_matches_form_factor_and_gnomonic_ggx():
     # Lambert: against the exact edge sum. GGX: against ltc_ref.brdf_polygon, a deterministic polar
-    # quadrature around the lobe (converged to < 1e-6 per tests/test_ltc.py)
+    # quadrature around the lobe (converged to < 1e-6 per tests/products/test_ltc.py)
     rng = np.random.default_rng(11)
     for i in range(6):
         nov = rng.uniform(0.2, 1.0)

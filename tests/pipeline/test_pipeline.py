@@ -18,7 +18,7 @@ from bake.pipeline import graph
 from bake.pipeline import planner
 from bake.errors import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BAKE = [sys.executable, "-m", "bake"]
 
 
@@ -319,6 +319,7 @@ def test_concurrent_puts_of_one_entry_both_succeed(tmp_path):
     assert list((tmp_path / "cache" / "tmp").iterdir()) == []
 
 
+@pytest.mark.slow
 def test_two_processes_share_a_cache(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text((ROOT / "configs" / "default.toml").read_text().replace("size = 64", "size = 16")
@@ -354,6 +355,7 @@ def test_manifest_and_outputs_byte_identical_across_runs_and_jobs(tmp_path):
 
 
 # ------------------------------------------------------------------------------ batch
+@pytest.mark.slow
 def test_batch_keep_going_reports_failures(tmp_path):
     good = tmp_path / "good.toml"
     good.write_text('[bake]\nquality = "draft"\n[sources.sky]\ninput = "procedural:uniform:size=16"\n'
@@ -369,6 +371,7 @@ def test_batch_keep_going_reports_failures(tmp_path):
     assert (tmp_path / "o" / "good" / "dfg.json").exists()
 
 
+@pytest.mark.slow
 def test_batch_over_a_folder_of_environments(tmp_path):
     from bake import ingest
     from bake.writers.envmap import write_envmap
@@ -389,6 +392,7 @@ def test_batch_over_a_folder_of_environments(tmp_path):
     assert a["bases"]["sh2"]["radiance"] != s["bases"]["sh2"]["radiance"]
 
 
+@pytest.mark.slow
 def test_run_json_log_lines(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text('[sources.sky]\ninput = "procedural:uniform:size=16"\n'

@@ -38,6 +38,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # end to end, several seconds each: `make test-fast` leaves it out
+
 NOISE = 0.10
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -20,7 +20,7 @@ from bake.writers.packing import FORMATS
 from bake.writers.targets import write_for_target
 from bake.writers.texture import write_texture
 
-VALIDATORS = Path(__file__).resolve().parents[1].parent / "shared" / "validators"
+VALIDATORS = Path(__file__).resolve().parents[2].parent / "shared" / "validators"
 HOME = Path(os.environ.get("VALIDATORS_HOME", Path.home() / ".cache" / "ibl-validators"))
 
 READY = HOME.is_dir() and (VALIDATORS / "validate_ktx2.sh").is_file()
@@ -28,9 +28,9 @@ READY = HOME.is_dir() and (VALIDATORS / "validate_ktx2.sh").is_file()
 # instead of skipping it (and tests/conftest.py turns any skip in this file into a failure), so a
 # green CI always means the independent readers ran.
 REQUIRED = os.environ.get("BAKE_REQUIRE_VALIDATORS") == "1"
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     not READY and not REQUIRED,
-    reason=f"validators not set up ({HOME} or {VALIDATORS} missing; run .ci/validators.sh)")
+    reason=f"validators not set up ({HOME} or {VALIDATORS} missing; run .ci/validators.sh)")]
 
 
 @pytest.fixture(autouse=True)

@@ -18,6 +18,8 @@ from bake.analysis import preview
 from bake.envmap import EnvMap
 from reference import brdf_ref, preview_ref
 
+pytestmark = pytest.mark.slow  # end to end, several seconds each: `make test-fast` leaves it out
+
 # Test settings: small spheres, fewer samples than the default (256) to keep the file ~30 s.
 SIZE = 24
 SAMPLES = 128

@@ -56,9 +56,9 @@ import numpy as np
 
 import bake
 from bake.errors import BakeError, ConfigError
-from bake.writers.image import PINNED_DATETIME as _WRITERS_DATETIME
 
 from bake import codeversion
+from bake.pipeline.manifest import materialize, write_report
 from bake.cache import INFO_DIGEST, STALE_TMP_SECONDS, EntryCache, canonical, sha256_bytes, sha256_file  # noqa: F401
 
 # The modules each kind of node runs: the roots of its code version (bake/codeversion.py: the
@@ -241,38 +241,6 @@ def write_product(node, entry, info, folder, source_label=None):
     return {"node": node.name, "kind": "write", "settings": node.settings}
 
 
-EXR_STAMPS = (b"DateTime\x00string\x00", b"capDate\x00string\x00")  # the attribute, and OpenEXR's name for it
-PINNED_DATETIME = _WRITERS_DATETIME.encode("ascii")  # the value the writers set themselves
-
-
-def pin_exr_datetime(path):
-    """OpenImageIO stamps every OpenEXR header with the wall-clock `DateTime` (stored as OpenEXR's
-    `capDate`) unless told otherwise, which would make two bakes of the same pixels differ.
-    Overwrite the stamp's value (same length, so no offset in the file moves) with a fixed one.
-    Returns the number of headers pinned. The writers set the fixed value themselves; this stays
-    as the guard for any EXR writer that does not."""
-    data = bytearray(Path(path).read_bytes())
-    count = 0
-    for stamp in EXR_STAMPS:
-        at = data.find(stamp)
-        while at >= 0:
-            v = at + len(stamp)
-            size = int.from_bytes(data[v:v + 4], "little")
-            if size == len(PINNED_DATETIME):
-                data[v + 4:v + 4 + size] = PINNED_DATETIME
-                count += 1
-            at = data.find(stamp, v)
-    if count:
-        Path(path).write_bytes(bytes(data))
-    return count
-
-
-def pin_files(folder):
-    for f in sorted((folder / "files").rglob("*.exr")):
-        if f.read_bytes()[:4] == b"\x76\x2f\x31\x01":  # the OpenEXR magic number
-            pin_exr_datetime(f)
-
-
 def write_target(node, entries, folder):
     """An engine file (bake.writers.targets.write_for_target) from a chain and SH."""
     from bake.writers.targets import write_for_target
@@ -412,8 +380,6 @@ def _run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fai
             else:
                 env = source(n.inputs[0]) if n.inputs else None
                 out = compute_product(n, env, folder)
-            if n.kind in ("write", "target"):
-                pin_files(folder)
             if fail_after == n.name:
                 raise KeyboardInterrupt(f"simulated kill inside {n.name}")
             return out
@@ -440,7 +406,7 @@ def _run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fai
     res.computed.sort(key=list(nodes).index)
 
     # Outputs and manifest
-    materialize(cfg, nodes, cache, res)
+    materialize(cfg, nodes, cache, res, {n.kind: code_version(n.kind) for n in nodes.values() if n.cached})
     res.seconds = time.perf_counter() - t_start
     write_report(cfg, res)
     reporter.finish(res)
@@ -494,74 +460,3 @@ def _renamed_logs(tmp, out_dir):
     finally:
         for h in handlers:
             h.removeFilter(f)
-
-
-def materialize(cfg, nodes, cache, res):
-    """Copy every output from its cache entry into the output folder and write the manifest, as
-    one set (bake.fileio.atomic_set): every changed file is written to a temporary first, and
-    only when all are written are they renamed into place, the manifest last. Guarantee: a
-    failure or signal while the set is written leaves the old outputs and the old manifest as
-    they were and no temporary behind; during the renames (microseconds) the old manifest is
-    already gone, so a manifest present always lists the files beside it (a kill -9 there
-    leaves no manifest; the next run completes the set)."""
-    from bake.fileio import atomic_set, sweep
-
-    out_dir = Path(cfg.output_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BakeError(out_dir, f"cannot create the output folder: {exc.strerror or exc}") from None
-    files = []
-    with atomic_set() as outputs:
-        for n in nodes.values():
-            if n.kind not in ("write", "target"):
-                continue
-            e = cache.path(n.key)
-            info = cache.info(n.key)
-            prod = nodes[n.product] if n.kind == "write" else None
-            prod_info = cache.info(prod.key) if prod is not None else None
-            for rel, digest in sorted(info["hashes"].items()):
-                if not rel.startswith("files/"):
-                    continue
-                rel_out = rel[len("files/"):]
-                dst = out_dir / rel_out
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                sweep(dst.parent)  # an interrupted run's temporaries, even where nothing is rewritten now
-                if dst.is_file() and sha256_file(dst) == digest:
-                    res.unchanged.append(rel_out)
-                else:
-                    outputs.write_bytes(dst, (e / rel).read_bytes())
-                    res.written.append(rel_out)
-                row = {"path": rel_out, "sha256": digest, "bytes": (e / rel).stat().st_size, "node": n.name, "key": n.key}
-                if prod is not None:
-                    row.update(product=prod.name, kind=prod.kind, product_key=prod.key, settings=prod.settings,
-                               error=prod_info.get("error"))
-                else:
-                    row.update(product=None, kind="target", inputs={i: nodes[i].key for i in n.inputs}, settings=n.settings,
-                               error=None)
-                files.append(row)
-        manifest = {
-            "bake_version": bake.__version__,
-            "config": cfg.name,
-            "time": "not recorded here (byte-identical manifests); per-node timings are in bake-run.json",
-            "sources": {n.name.split(":", 1)[1]: {"input": n.settings["input"], "key": n.key} for n in nodes.values()
-                        if n.kind == "source"},
-            "products": {n.name: {"kind": n.kind, "key": n.key, "settings": n.settings, "code": code_version(n.kind),
-                                  "inputs": n.inputs} for n in nodes.values() if n.cached},
-            "plan": [d.as_dict() for d in cfg.plan],
-            "outputs": sorted(files, key=lambda r: r["path"]),
-        }
-        text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
-        mpath = out_dir / cfg.manifest
-        if outputs.targets() or not (mpath.is_file() and mpath.read_bytes() == text.encode("utf-8")):
-            outputs.discard_first(mpath)  # gone before the first rename, back (new) after the last
-            outputs.write_text(mpath, text)
-    res.manifest = mpath
-
-
-def write_report(cfg, res):
-    """bake-run.json: what this run did and how long each node took (changes every run)."""
-    from bake.fileio import write_text
-
-    doc = {**res.summary(), "timings": res.timings, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    write_text(Path(cfg.output_dir) / "bake-run.json", json.dumps(doc, indent=1) + "\n")

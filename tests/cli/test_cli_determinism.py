@@ -15,6 +15,9 @@ CASES = [
     ["irradiance", "procedural:sky:size=64", "{o}/t.json", "--basis", "sh2,cube", "--size", "4"],
     ["convert", "procedural:sky:size=64", "{o}/t.exr", "--to", "cube", "--size", "8"],
     ["specular", "procedural:sky:size=64", "{o}/t.ktx2", "--size", "8", "--quality", "draft"],
+    ["specular", "procedural:sky:size=64", "{o}/t.exr", "--size", "8", "--quality", "draft"],
+    ["specular", "procedural:sky:size=64", "{o}/t_{level}.exr", "--size", "8", "--quality", "draft"],
+    ["irradiance", "procedural:sky:size=64", "{o}/t.exr", "--basis", "cube", "--size", "4"],
 ]
 
 
@@ -27,8 +30,14 @@ def _bake(args):
 
 @pytest.mark.parametrize("argv", CASES, ids=lambda a: f"{a[0]}-{a[-1] if a[0] in ('dfg', 'ltc') else a[2][-6:]}")
 def test_files_are_identical_run_to_run(tmp_path, argv, capsys):
+    """EXR files included: OpenImageIO stamps the wall clock into DateTime unless told otherwise,
+    and every EXR writer pins it (one-second resolution: the two writes straddle a second)."""
+    import time
+
     digests = []
-    for _ in range(2):
+    for i in range(2):
+        if i:
+            time.sleep(1.05)
         _bake([a.replace("{o}", str(tmp_path)) for a in argv])
         digests.append({p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(tmp_path.iterdir())})
     assert digests[0] == digests[1]

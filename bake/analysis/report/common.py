@@ -55,3 +55,25 @@ def pareto(settings):
 def front(settings):
     """The Pareto settings ordered by time."""
     return sorted((s for s in settings if s.get("pareto")), key=lambda s: s["seconds"])
+
+
+def measure_each(name, envs, labels, size, draw, say, sweep, panels):
+    """A per-environment product's report entry: `sweep(env, label, size) -> (record, panel data)`
+    on every environment, each record naming its error-vs-time figure and its panels figure,
+    `panels(record, panel data, label) -> PNG bytes` drawn when `draw`. [(record, figures)]."""
+    out = []
+    for i, (env, label) in enumerate(zip(envs, labels)):
+        tag = "" if len(envs) == 1 else f"_{i}"
+        say(f"{name}: {label}")
+        rec, pan = sweep(env, label, size)
+        rec["figures"] = [f"{name}_error_time{tag}.png", f"{name}_panels{tag}.png"]
+        out.append((rec, {rec["figures"][1]: panels(rec, pan, label)} if draw else {}))
+    return out
+
+
+def measure_once(name, size, say, sweep):
+    """An environment-free product's report entry: `sweep(size)` once, naming its figure."""
+    say(name)
+    rec = sweep(size)
+    rec["figures"] = [f"{name}_error_time.png"]
+    return [(rec, {})]

@@ -18,7 +18,7 @@ import numpy as np
 
 from bake.analysis.lut import read_bilinear
 from bake.products import dfg
-from bake.analysis.report.common import REPEATS, best_of, pareto, setting
+from bake.analysis.report.common import REPEATS, best_of, measure_once, pareto, setting
 
 # (size, samples) settings; DEFAULT_SIZE (128) carries the presets in "full"
 SAMPLE_LADDER = {"small": (48, 192, 768, 3072, 12288), "full": (48, 192, 768, 3072, 12288)}
@@ -88,9 +88,5 @@ def sweep(size="small"):
 
 
 def measure(envs, labels, size, draw, say):
-    """The report's entry (bake.analysis.report.run): the sweep (no environment), as
-    [(record, {})]; the record names its figure."""
-    say("dfg")
-    rec = sweep(size)
-    rec["figures"] = ["dfg_error_time.png"]
-    return [(rec, {})]
+    """The report's entry (bake.analysis.report.run): the sweep, once (no environment)."""
+    return measure_once("dfg", size, say, sweep)

@@ -14,7 +14,7 @@ best of N, each repeat on a fresh context.
 import numpy as np
 
 from bake.products import irradiance as I
-from bake.analysis.report.common import REPEATS, best_of, pareto, setting
+from bake.analysis.report.common import REPEATS, best_of, measure_each, pareto, setting
 
 # The environment the bases are fitted to: "full" uses the input as read; "small" a lat-long
 # resampled to this width, so that every exact convolution is fast.
@@ -95,20 +95,12 @@ def sweep(env, label, size="small"):
     }, panels
 
 
-def measure(envs, labels, size, draw, say):
-    """The report's entry (bake.analysis.report.run): this sweep on every environment, as
-    [(record, {figure file: PNG bytes})]; the record names its figures."""
+def _panels(rec, pan, label):
     from bake.analysis.report import plots
 
-    out = []
-    for i, (env, label) in enumerate(zip(envs, labels)):
-        tag = "" if len(envs) == 1 else f"_{i}"
-        say(f"irradiance: {label}")
-        rec, pan = sweep(env, label, size)
-        rec["figures"] = [f"irradiance_error_time{tag}.png", f"irradiance_panels{tag}.png"]
-        figures = {}
-        if draw:
-            figures[rec["figures"][1]] = plots.panels([(b, pan["reference"], pan[b]) for b in PANEL_BASES],
-                                                      f"irradiance, {label} (lat-long)")
-        out.append((rec, figures))
-    return out
+    return plots.panels([(b, pan["reference"], pan[b]) for b in PANEL_BASES], f"irradiance, {label} (lat-long)")
+
+
+def measure(envs, labels, size, draw, say):
+    """The report's entry (bake.analysis.report.run): this sweep on every environment."""
+    return measure_each("irradiance", envs, labels, size, draw, say, sweep, _panels)

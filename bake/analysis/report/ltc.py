@@ -17,7 +17,7 @@ from bake.analysis import arealights
 from bake.brdf import roughness_to_alpha
 from bake.products import ltc
 from bake.analysis.report import polygon
-from bake.analysis.report.common import REPEATS, best_of, pareto, setting
+from bake.analysis.report.common import REPEATS, best_of, measure_once, pareto, setting
 
 SIZES = {"small": (4, 8, 16), "full": (8, 16, 32, 64)}
 # probe roughness / n.v: off every table's nodes
@@ -86,9 +86,5 @@ def sweep(size="small"):
 
 
 def measure(envs, labels, size, draw, say):
-    """The report's entry (bake.analysis.report.run): the sweep (no environment), as
-    [(record, {})]; the record names its figure."""
-    say("ltc")
-    rec = sweep(size)
-    rec["figures"] = ["ltc_error_time.png"]
-    return [(rec, {})]
+    """The report's entry (bake.analysis.report.run): the sweep, once (no environment)."""
+    return measure_once("ltc", size, say, sweep)

@@ -13,7 +13,7 @@ and without the bright-texel lights, as bench/bench_specular.py measures it.
 import numpy as np
 
 from bake.products import specular as S
-from bake.analysis.report.common import REPEATS, best_of, pareto, setting
+from bake.analysis.report.common import REPEATS, best_of, measure_each, pareto, setting
 
 ERROR_SIZE = {"small": 16, "full": 32}
 TIME_SIZE = {"small": 16, "full": 128}
@@ -84,23 +84,15 @@ def sweep(env, label, size="small"):
     }, panels
 
 
-def measure(envs, labels, size, draw, say):
-    """The report's entry (bake.analysis.report.run): this sweep on every environment, as
-    [(record, {figure file: PNG bytes})]; the record names its figures."""
+def _panels(rec, pan, label):
     from bake.analysis.report import plots
     from bake.layouts.cube import pack
 
-    out = []
-    for i, (env, label) in enumerate(zip(envs, labels)):
-        tag = "" if len(envs) == 1 else f"_{i}"
-        say(f"specular: {label}")
-        rec, pan = sweep(env, label, size)
-        rec["figures"] = [f"specular_error_time{tag}.png", f"specular_panels{tag}.png"]
-        figures = {}
-        if draw:
-            rows = [(f"{p} (S={S.QUALITY[p]})", pack(pan["reference"], "hcross"), pack(pan[p], "hcross"))
-                    for p in ("draft", "production")]
-            figures[rec["figures"][1]] = plots.panels(
-                rows, f"specular, {label}: mip {PANEL_LEVEL} of the {rec['error_size']} chain (horizontal cross)")
-        out.append((rec, figures))
-    return out
+    rows = [(f"{p} (S={S.QUALITY[p]})", pack(pan["reference"], "hcross"), pack(pan[p], "hcross"))
+            for p in ("draft", "production")]
+    return plots.panels(rows, f"specular, {label}: mip {PANEL_LEVEL} of the {rec['error_size']} chain (horizontal cross)")
+
+
+def measure(envs, labels, size, draw, say):
+    """The report's entry (bake.analysis.report.run): this sweep on every environment."""
+    return measure_each("specular", envs, labels, size, draw, say, sweep, _panels)

@@ -26,14 +26,19 @@ def kind_of(mode):
     return "not a regular file"
 
 
+def _stat(path, expected, where=None):
+    """os.stat of `path` (links followed, nothing opened), or the one error line saying why not."""
+    try:
+        return os.stat(path)
+    except FileNotFoundError:
+        raise InputError(where or path, f"file does not exist ({expected})") from None
+    except OSError as exc:
+        raise InputError(where or path, f"cannot be read: {exc.strerror or exc} ({expected})") from None
+
+
 def check_file(path, expected="expected a regular file"):
     """`path` exists and is a regular file (after symlinks); returns its os.stat_result."""
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise InputError(path, f"file does not exist ({expected})") from None
-    except OSError as exc:
-        raise InputError(path, f"cannot be read: {exc.strerror or exc} ({expected})") from None
+    st = _stat(path, expected)
     if not stat.S_ISREG(st.st_mode):
         if stat.S_ISDIR(st.st_mode):
             raise InputError(path, f"is a folder ({expected})")
@@ -66,12 +71,7 @@ def check(spec, where=None, size=None):
             if _matches(p.name, Path(spec).name):
                 check_file(p, "expected one regular image file per face")
         return
-    try:
-        st = os.stat(spec)
-    except FileNotFoundError:
-        raise InputError(where, f"file does not exist ({EXPECTED})") from None
-    except OSError as exc:
-        raise InputError(where, f"cannot be read: {exc.strerror or exc} ({EXPECTED})") from None
+    st = _stat(spec, EXPECTED, where)
     if stat.S_ISDIR(st.st_mode):
         for p in Path(spec).iterdir():
             if not p.name.startswith("."):

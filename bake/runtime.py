@@ -49,7 +49,12 @@ def thread_count() -> int:
     """Threads used for kernel launches: $BAKE_THREADS, else the number of usable cores."""
     env = os.environ.get("BAKE_THREADS")
     if env:
-        return max(1, int(env))
+        try:
+            return max(1, int(env))
+        except ValueError:
+            from bake.errors import ConfigError
+
+            raise ConfigError("BAKE_THREADS", f"{env!r} is not a thread count (expected a positive integer)") from None
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux

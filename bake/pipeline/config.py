@@ -351,6 +351,12 @@ def check_outputs(cfg):
     w = cfg.path
     out_dir = Path(cfg.output_dir)
     owner = {}  # normalised relative path -> the key that writes it
+    probe = out_dir
+    while not probe.exists() and probe != probe.parent:  # the output folder, or what will hold it
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise ConfigError(w, f"bake.output_dir: {probe} is not a folder (expected a folder, or a new name, to write "
+                             "the outputs into)")
 
     def claim(rel, key):
         try:

@@ -476,6 +476,8 @@ def _config_mutations():
     m("size over the schema", lambda d: d["products"]["conv"].update(size=100000), 'out of range')
     m("size over the budget", lambda d: d["products"]["conv"].update(to="cube", size=8192), 'budget')
     m("latlong size odd", lambda d: d["products"]["conv"].update(size=3), 'even size')
+    m("output_dir is a file", lambda d: d["bake"].update(output_dir="env.exr"), "is not a folder")
+    m("output_dir below a file", lambda d: d["bake"].update(output_dir="env.exr/out"), "is not a folder")
     m("format an .hdr cannot hold", lambda d: d["products"]["conv"].update(output="conv.hdr", format="rgba16f"),
       "pixel type")
     m("irradiance map over the budget", lambda d: d["products"]["irr"].update(size=4096), 'budget')
@@ -566,3 +568,13 @@ def test_generated_cli_options_offer_what_a_config_offers():
             if meta["choices"] is not None:
                 assert isinstance(params[n].type, click.Choice) and tuple(params[n].type.choices) == meta["choices"]
             assert params[n].default == fields[n].default, (command, n)
+
+
+
+@pytest.mark.parametrize("value", ["abc", "1.5", ""])
+def test_bad_environment_settings_are_one_error_line(tmp_path, value):
+    """Settings read from the environment are checked like options: one error line, exit 1."""
+    code, _, err = run_cli("convert", "procedural:uniform:size=16", tmp_path / "o.exr", "--to", "cube", "--size", "4",
+                           env={"BAKE_THREADS": value} if value else {"BAKE_MEMORY_BUDGET": "lots"})
+    assert "BAKE_" in one_error_line(code, err)
+    assert list(tmp_path.iterdir()) == []

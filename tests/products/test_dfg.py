@@ -46,6 +46,7 @@ def test_ggx_matches_reference_at_default_samples(reference):
         assert err.max() <= 1e-4, f"{name}: {err.max():.3g} at roughness {NODES[j]:.4f}, n.v {NODES[i]:.4f}"
 
 
+@pytest.mark.slow  # the full 64x64 fit / float64 reference fixture
 def test_cloth_matches_reference(reference):
     _, _, C = dfg.dfg_values(NODES, NODES, dfg.DEFAULT_SAMPLES, ggx=False)
     want = reference[2]

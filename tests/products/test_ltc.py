@@ -101,6 +101,7 @@ def test_small_alpha_limit(fitted):
     assert np.abs(p[:, 2] + p[:, 3]).max() < 1e-2
 
 
+@pytest.mark.slow  # the full 64x64 fit / float64 reference fixture
 def test_matrices_finite_and_invertible(fitted):
     ltc1, ltc2, meta, extra, _ = fitted
     assert np.isfinite(ltc1).all() and np.isfinite(ltc2).all()
@@ -122,6 +123,7 @@ def test_matrices_finite_and_invertible(fitted):
         assert r < 1e-3, (t, a, r)
 
 
+@pytest.mark.slow  # the full 64x64 fit / float64 reference fixture
 def test_magnitude_fresnel_exact(fitted):
     ltc1, ltc2, meta, extra, _ = fitted
     rows = np.array([0, 30, 55, 61, 63])
@@ -138,11 +140,13 @@ def test_magnitude_fresnel_exact(fitted):
     assert np.allclose(ltc2[0, 0, :2], [1.0, 0.0], atol=1e-6)  # mirror at normal incidence: E = 1, F = 0
 
 
+@pytest.mark.slow  # the full 64x64 fit / float64 reference fixture
 def test_isotropic_at_normal_incidence(fitted):
     ltc1 = fitted[0]
     assert np.allclose(ltc1[0, :, 1:3], 0.0) and np.allclose(ltc1[0, :, 0], 1.0)
 
 
+@pytest.mark.slow  # the full 64x64 fit / float64 reference fixture
 def test_fit_beats_unit_cosine(fitted):
     # J (alpha^2 (int D^2 - 2 int D g)) must be below that of the start point of every cell
     extra = fitted[3]

@@ -77,7 +77,7 @@ def write_exr(path, levels, *, kind="cube", fmt="rgba16f", envmap=None, mips="ti
     after every file is complete)."""
     import OpenImageIO as oiio
 
-    from bake.writers.image import PINNED_DATETIME
+    from bake.writers.image import image_spec
 
     path = Path(path)
     if fmt not in EXR_FORMATS:
@@ -109,10 +109,8 @@ def write_exr(path, levels, *, kind="cube", fmt="rgba16f", envmap=None, mips="ti
 
     def spec_for(img, tiled):
         h, w, c = img.shape
-        spec = oiio.ImageSpec(w, h, c, pixtype)
-        spec.attribute("DateTime", PINNED_DATETIME)  # not the wall clock: same inputs, same bytes
+        spec = image_spec(w, h, c, pixtype, exr=True)
         spec.channelnames = CHANNEL_NAMES[c]
-        spec.attribute("compression", "zip")
         if texfmt:
             spec.attribute("textureformat", texfmt)
         for key, value in (metadata or {}).items():

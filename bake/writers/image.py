@@ -78,6 +78,24 @@ def fit_pixels(path, pixels, *, dtype=None, srgb=True, bits=None, overrange="err
     return fit_range(pixels, fmt, overrange=overrange, where=path)
 
 
+def image_spec(width, height, channels, pixel_type, *, exr, attrs=None):
+    """The one OpenImageIO ImageSpec of bake's image files: the date stamp pinned (OpenImageIO puts
+    the wall clock into DateTime otherwise, and the same inputs must give the same bytes), zip
+    compression for OpenEXR, then `attrs`. `pixel_type` is an OpenImageIO type name ("half",
+    "float", "uint8", "uint16") or type. Every image writer (write_image, bake.writers.exr, the
+    specular multi-part file) starts from it."""
+    import OpenImageIO as oiio
+
+    kind = getattr(oiio, pixel_type.upper()) if isinstance(pixel_type, str) else pixel_type
+    spec = oiio.ImageSpec(int(width), int(height), int(channels), kind)
+    spec.attribute("DateTime", PINNED_DATETIME)
+    if exr:
+        spec.attribute("compression", "zip")
+    for key, value in (attrs or {}).items():
+        spec.attribute(key, value)
+    return spec
+
+
 def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None, srgb=True, overrange="error"):
     """Write an (H, W, C) image atomically. `dtype` overrides the format's default pixel type
     ('half', 'float', 'uint8', 'uint16'); `attrs` are extra header attributes. Integer containers
@@ -101,13 +119,7 @@ def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None
     if ext == ".hdr" and data.shape[2] != 3:
         raise FormatError(path, f"Radiance HDR holds 3 channels, got {data.shape[2]}")
     h, w, c = data.shape
-    spec = oiio.ImageSpec(w, h, c, getattr(oiio, dtype.upper()))
-    # OpenImageIO stamps the wall clock into DateTime otherwise: same inputs must give the same bytes.
-    spec.attribute("DateTime", PINNED_DATETIME)
-    for key, value in (attrs or {}).items():
-        spec.attribute(key, value)
-    if ext == ".exr":
-        spec.attribute("compression", "zip")
+    spec = image_spec(w, h, c, dtype, exr=ext == ".exr", attrs=attrs)
     with atomic_path(path) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):

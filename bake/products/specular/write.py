@@ -183,7 +183,7 @@ def _write_multipart(path, chain, packing, fmt="rgba16f", overrange="error"):
     from bake.errors import FormatError
     from bake.fileio import atomic_path
     from bake.layouts import cube
-    from bake.writers.image import PINNED_DATETIME
+    from bake.writers.image import image_spec
     from bake.writers.packing import FORMATS, apply_range_policy
 
     images, specs = [], []
@@ -202,12 +202,10 @@ def _write_multipart(path, chain, packing, fmt="rgba16f", overrange="error"):
         images = [np.clip(im, -hi, hi) for im in images]
     full_h, full_w = images[0].shape[:2]
     for lev, img in enumerate(images):
-        s = oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.HALF if fmt == "rgba16f" else oiio.FLOAT)
+        s = image_spec(img.shape[1], img.shape[0], 3, "half" if fmt == "rgba16f" else "float", exr=True)
         # OpenEXR multi-part files share one display window: level 0's
         s.full_width, s.full_height = full_w, full_h
         s.attribute("name", f"level{lev}")
-        s.attribute("compression", "zip")
-        s.attribute("DateTime", PINNED_DATETIME)  # not the wall clock: same inputs, same bytes
         s.attribute("bake:layout", chain.layout)
         if chain.layout == "cube":
             s.attribute("bake:packing", packing)

@@ -55,8 +55,14 @@ def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
     if ext in TEXTURE_EXTS:
         texture_format(len(dfg.CHANNELS[kind]), fmt, out)
     check_output_folder(out)
-    table, meta = dfg.build(size=size, samples=samples, kind=kind)
-    stored = {k: v for k, v in meta.items() if k != "seconds"}  # a timing in a file would make every bake differ
-    files = write_table(out, table, stored, name=f"bake_dfg_{kind}", fmt=fmt, overrange=overrange, zstd=zstd,
-                        dds_header=dds_header)
-    click.echo(f"dfg {kind} {size}x{size}, {samples} samples: {meta['seconds']:.2f} s -> {', '.join(files)}")
+    import time
+
+    from bake.products import get
+
+    product = get("dfg")
+    t0 = time.perf_counter()
+    arrays, stored, _ = product.build({"size": size, "samples": samples, "kind": kind}, None)  # no timings in files
+    seconds = time.perf_counter() - t0
+    files = product.write(out, arrays, stored, {"texel_format": fmt, "overrange": overrange, "zstd": zstd,
+                                                "dds_header": dds_header})
+    click.echo(f"dfg {kind} {size}x{size}, {samples} samples: {seconds:.2f} s -> {', '.join(files)}")

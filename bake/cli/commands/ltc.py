@@ -31,7 +31,13 @@ from bake.products.ltc.write import TABLE_EXTS, TEXTURE_EXTS, write_tables  # no
 @overrange_option
 def command(out, size, fmt, overrange):
     """Fit the GGX LTC tables (ltc_1 = normalised Minv, ltc_2 = magnitude, Fresnel, 0, sphere)."""
-    ltc1, ltc2, meta, _ = ltc.build(size=size)
-    stored = {k: v for k, v in meta.items() if k not in ("seconds", "fit_seconds")}  # files stay bit-identical
-    files = write_tables(out, ltc1, ltc2, stored, fmt=fmt, overrange=overrange)
-    click.echo(f"ltc {size}x{size}: fit {meta['fit_seconds']:.2f} s, total {meta['seconds']:.2f} s -> {', '.join(files)}")
+    import time
+
+    from bake.products import get
+
+    product = get("ltc")
+    t0 = time.perf_counter()
+    arrays, stored, _ = product.build({"size": size}, None)  # no timings in the files: they stay bit-identical
+    seconds = time.perf_counter() - t0
+    files = product.write(out, arrays, stored, {"texel_format": fmt, "overrange": overrange})
+    click.echo(f"ltc {size}x{size}: {seconds:.2f} s -> {', '.join(files)}")

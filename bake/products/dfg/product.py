@@ -39,7 +39,9 @@ class DFG(BaseProduct):
     def write(self, out, arrays, meta, ws, source_label=None):
         from bake.products.dfg.write import write_table
 
-        write_table(out, arrays["table"], meta, name=f"bake_dfg_{meta['kind']}")
+        return write_table(out, arrays["table"], meta, name=f"bake_dfg_{meta['kind']}", fmt=ws.get("texel_format"),
+                           overrange=ws.get("overrange", "error"), zstd=ws.get("zstd", False),
+                           dds_header=ws.get("dds_header"))
 
 
 PRODUCT = DFG()

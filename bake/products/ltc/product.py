@@ -31,7 +31,8 @@ class LTC(BaseProduct):
     def write(self, out, arrays, meta, ws, source_label=None):
         from bake.products.ltc.write import write_tables
 
-        write_tables(str(out), arrays["ltc_1"], arrays["ltc_2"], meta)
+        return write_tables(str(out), arrays["ltc_1"], arrays["ltc_2"], meta, fmt=ws.get("texel_format") or "rgba32f",
+                            overrange=ws.get("overrange", "error"))
 
 
 PRODUCT = LTC()

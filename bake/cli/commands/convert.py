@@ -7,26 +7,27 @@ import click
 
 from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input
 from bake.cli.commands._output import image_format_option, overrange_option
-from bake.layouts.cube import PACKINGS
 from bake.writers.envmap import TARGETS
 
-CUBE_FORMS = (*PACKINGS, "faces")  # --to values that write a cube
 
 
 def default_size(env, to):
-    """A destination size that keeps about the source's texel solid angle."""
+    """A destination size that keeps about the source's texel solid angle. How many texels a layout
+    has per size^2 follows from its module (faces, face shape, pi/4 for the disk layouts), and the
+    size keeps the layout's size rule (even where it needs one)."""
     import numpy as np
 
-    texels = env.faces * env.width * env.height
-    per_face = {"cube": 6, "paraboloid": 2 * np.pi / 4, "sphere": np.pi / 4, "angular": np.pi / 4, "octahedral": 1}
-    layout = "cube" if to in CUBE_FORMS else to
-    if layout == "latlong":
-        n = int(round(np.sqrt(2 * texels)))
-    else:
-        n = int(round(np.sqrt(texels / per_face[layout])))
-    if layout == "octahedral":
+    from bake import layouts
+    from bake.products.convert.product import layout_of
+
+    lay = layouts.get(layout_of(to))
+    probe = 1024
+    h, w = lay.face_shape(probe)
+    per_size2 = lay.faces * h * w / probe**2 * (np.pi / 4 if lay.disk else 1.0)
+    n = int(round(np.sqrt(env.faces * env.width * env.height / per_size2)))
+    if lay.even_size:
         n += n % 2
-    return max(n, 2 if layout == "octahedral" else 1)
+    return max(n, 2 if lay.even_size else 1)
 
 
 @click.command(name="convert")
@@ -50,8 +51,7 @@ def command(src, out, to, size, density, exposure, fmt, overrange, as_json, from
     Use {face} in OUT for one file per cube face (px nx py ny pz nz) or paraboloid face.
     Values OUT cannot hold fail (--overrange clamp clamps them; --format rgba32f keeps them in EXR).
     """
-    from bake.resample import resample
-    from bake.writers.envmap import write_envmap
+    from bake.products import get
     from bake.writers.image import pixel_type
 
     from bake.fileio import check_writable
@@ -61,12 +61,12 @@ def command(src, out, to, size, density, exposure, fmt, overrange, as_json, from
     t0 = time.perf_counter()
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
-    layout = "cube" if to in CUBE_FORMS else to
     size = size or default_size(env, to)
-    result = resample(env, layout, size, density=density)
+    product = get("convert")  # read -> build -> write through the product, as a config run does
+    arrays, meta, _ = product.build({"to": to, "size": size, "density": density}, env)
+    result = product.load(arrays, meta)
     t2 = time.perf_counter()
-    files = write_envmap(out, result, packing=to if layout == "cube" and to != "cube" else None, exposure=exposure,
-                         fmt=fmt, overrange=overrange)
+    files = product.write(out, arrays, meta, {"pixel_format": fmt, "overrange": overrange, "exposure": exposure})
     t3 = time.perf_counter()
     before, after = env.mean_radiance(), result.mean_radiance()
     summary = {

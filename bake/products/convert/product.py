@@ -3,6 +3,7 @@
 from dataclasses import dataclass
 
 from bake.products import EXR_FORMATS, BaseProduct, mean_error, setting
+from bake.resample import DENSITY
 from bake.writers.envmap import TARGETS
 from bake.writers.packing import OVERRANGE_POLICIES
 
@@ -27,6 +28,8 @@ class Convert(BaseProduct):
         to: str = setting(choices=TARGETS, required=True, fill=False, help=None)
         size: int = setting(type="integer", minimum=1, maximum=16384, required=True, fill=False,
                             help="Face width (lat-long: full width).")
+        density: float = setting(DENSITY, type="number", minimum=1.0, maximum=16.0,
+                                 help="Sub-samples per source texel side inside each destination texel's footprint.")
         overrange: str = setting("error", choices=OVERRANGE_POLICIES, help=OVERRANGE_HELP)
         format: str = setting(choices=EXR_FORMATS, help="Pixels of an .exr / .tif output: rgba16f (half, the .exr "
                               "default) or rgba32f (float: keeps values above 65504).")
@@ -43,16 +46,16 @@ class Convert(BaseProduct):
     def planned_files(self, out, p):
         if "{face}" not in out:
             return [out]
-        from bake.layouts.cube import FACE_NAMES
+        from bake import layouts
 
-        names = ("front", "back") if p["to"] == "paraboloid" else FACE_NAMES
+        names = layouts.get("paraboloid" if p["to"] == "paraboloid" else "cube").face_names
         return [out.replace("{face}", f) for f in names]
 
     def build(self, s, env):
         from bake.resample import resample
 
         layout = layout_of(s["to"])
-        out = resample(env, layout, s["size"])
+        out = resample(env, layout, s["size"], density=s.get("density", DENSITY))
         meta = {"layout": layout, "to": s["to"], "size": s["size"]}
         error = {"metric": "relative change of the sphere-mean luminance", "value": mean_error([out], env)[0]}
         return {"data": out.data}, meta, error
@@ -66,8 +69,8 @@ class Convert(BaseProduct):
         from bake.writers.envmap import write_envmap
 
         packing = meta["to"] if meta["layout"] == "cube" and meta["to"] != "cube" else None
-        write_envmap(str(out), self.load(arrays, meta), packing=packing, fmt=ws.get("pixel_format"),
-                     overrange=ws.get("overrange", "error"))
+        return write_envmap(str(out), self.load(arrays, meta), packing=packing, fmt=ws.get("pixel_format"),
+                            overrange=ws.get("overrange", "error"), exposure=ws.get("exposure", 0.0))
 
 
 PRODUCT = Convert()

@@ -55,11 +55,7 @@ def check(spec, where=None, size=None):
         from bake.ingest import procedural
         from bake.gates import budget
 
-        parse = getattr(procedural, "parse_spec", None)
-        if parse is not None:
-            size = parse(spec, size=size)[2]
-        else:
-            size = size or procedural.DEFAULT_SIZE
+        size = procedural.parse_spec(spec, size=size)[2]
         budget.check(budget.texels("latlong", max(int(size), 2)) * budget.PER_ENV_TEXEL, where,
                      f"a procedural environment of size {size}")
         return

@@ -330,7 +330,7 @@ def check(cfg: Config):
     check_outputs(cfg)
 
 
-def planned_files(cfg, key, p):
+def planned_files(key, p):
     """Every file a product or target writes, relative to the output folder (side files and
     patterns expanded exactly as the product's writers expand them)."""
     out = p.get("output", p.get("path"))
@@ -371,7 +371,7 @@ def check_outputs(cfg):
     claim("bake-run.json", "the run report bake-run.json")
     for pname, p in cfg.products.items():
         if "output" in p:
-            for f in planned_files(cfg, f"products.{pname}", p):
+            for f in planned_files(f"products.{pname}", p):
                 claim(f, f"products.{pname}.output")
     for oname, o in cfg.outputs.items():
         claim(o["path"], f"outputs.{oname}.path")

@@ -23,7 +23,6 @@ import logging
 from pathlib import Path
 
 from bake.errors import FormatError
-from bake.fileio import check_writable as check_output_folder  # noqa: F401 (the one check, by the commands' name)
 from bake.writers.packing import FORMATS, OVERRANGE_POLICIES
 
 log = logging.getLogger("bake.writers")

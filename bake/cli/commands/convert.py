@@ -54,9 +54,6 @@ def command(src, out, to, size, density, exposure, fmt, overrange, as_json, from
     from bake.products import get
     from bake.writers.image import pixel_type
 
-    from bake.fileio import check_writable
-
-    check_writable(out)
     pixel_type(out, fmt)  # a --format OUT cannot have fails before any work
     t0 = time.perf_counter()
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)

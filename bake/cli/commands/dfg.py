@@ -40,8 +40,6 @@ from bake.products.dfg.write import (EXTS, FOUR_CHANNEL, TEXTURE_EXTS, TEXTURE_F
               help=OVERRANGE_HELP)
 def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
     """Bake the split-sum DFG table: single (A, B), multiscatter (B, A+B), cloth (C) or all."""
-    from bake.writers.texture import check_output_folder
-
     ext = Path(out).suffix.lower()
     if ext not in EXTS:
         raise ConfigError(out, f"unknown extension {ext or '(none)'!r} (expected one of {' '.join(EXTS)})")
@@ -54,7 +52,6 @@ def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
     dfg.validate(size, samples, kind)
     if ext in TEXTURE_EXTS:
         texture_format(len(dfg.CHANNELS[kind]), fmt, out)
-    check_output_folder(out)
     import time
 
     from bake.products import get

@@ -101,8 +101,6 @@ def command(src, out, basis, window, frame, normal, size, sg_sharpness, fmt, zst
     """
     from bake.products import irradiance as P
     from bake.writers import tables
-    from bake.writers.texture import check_output_folder
-
     out_path = Path(out)
     ext = out_path.suffix.lower()
     names = P.basis_names() if basis.strip().lower() == "all" else P.parse_bases(basis)
@@ -132,7 +130,6 @@ def command(src, out, basis, window, frame, normal, size, sg_sharpness, fmt, zst
         raise ConfigError("--dds-header", f"applies to .dds output only (got {ext})")
     if ext == ".exr" and fmt not in (None, "rgba16f", "rgba32f"):
         raise ConfigError("--format", f"OpenEXR holds half or float channels, not {fmt} (expected rgba16f or rgba32f)")
-    check_output_folder(out)
 
     t0 = time.perf_counter()
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)

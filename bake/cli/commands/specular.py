@@ -96,13 +96,10 @@ def command(src, out, size, layout, lobe, quality, samples, min_size, mapping, t
     Mip 0 is the mirror; level l has perceptual roughness r(l) from --mapping and alpha = r^2.
     Use {level} in OUT for one file per level (and {face} for one file per cube face).
     """
-    from bake.writers.texture import check_output_folder
-
     t0 = time.perf_counter()
     quat = _parse_rotation(rotation)
     plan = plan_output(out, size=size, layout=layout, lobe=lobe, mapping=mapping, min_size=min_size, target=target,
                        fmt=fmt, zstd=zstd, dds_header=dds_header, packing=packing, intensity=intensity, rotation=quat)
-    check_output_folder(out)
     runtime.preload()  # warp's import overlaps the read
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()

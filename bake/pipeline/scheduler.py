@@ -88,18 +88,7 @@ def _run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fai
     nodes = graph.build(cfg)
     res = RunResult(cfg.name, cfg.output_dir, dry_run=dry_run)
 
-    # What must be computed: every cached node whose entry is missing (all with --force), and
-    # nothing else. Sources are read only when a product that needs them is computed.
-    todo = []
-    for n in nodes.values():
-        if not n.cached:
-            continue
-        hit = not force and cache.get(n.key) is not None
-        res.plan[n.name] = "cached" if hit else "compute"
-        if hit:
-            res.cached.append(n.name)
-        else:
-            todo.append(n.name)
+    todo = plan(nodes, cache, force, res)
     reporter.start(cfg.name, total=len(todo), cached=len(res.cached))
     if dry_run:
         for n in nodes.values():
@@ -122,36 +111,10 @@ def _run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fai
                 res.timings[name] = {"status": "read", "seconds": round(time.perf_counter() - t0, 4)}
             return envs[name]
 
-    def entry(name):
-        return cache.path(nodes[name].key), cache.info(nodes[name].key)
-
     def do(n):
         t0 = time.perf_counter()
         reporter.node_start(n.name)
-
-        def fill(folder):
-            if n.kind == "write":
-                e, info = entry(n.product)
-                prod = cfg.products[n.product]
-                label = cfg.sources[prod["source"]]["input"] if "source" in prod else None
-                out = graph.write_product(n, e, info, folder, source_label=label)
-            elif n.kind == "target":
-                out = graph.write_target(n, {i: entry(i) for i in n.inputs}, folder)
-            else:
-                env = source(n.inputs[0]) if n.inputs else None
-                out = graph.compute_product(n, env, folder)
-            if fail_after == n.name:
-                raise KeyboardInterrupt(f"simulated kill inside {n.name}")
-            return out
-
-        try:
-            cache.put(n.key, fill, replace=force)
-        except BakeError as exc:
-            # Name the output file, not the cache folder it was being written in.
-            if exc.where and "/files/" in exc.where and str(cache.tmp) in exc.where:
-                exc.where = str(Path(cfg.output_dir) / exc.where.split("/files/", 1)[1])
-                exc.args = (exc.line(),)
-            raise
+        compute_node(cfg, nodes, n, cache, source, force=force, fail_after=fail_after)
         dt = time.perf_counter() - t0
         res.timings[n.name] = {"status": "computed", "seconds": round(dt, 4)}
         reporter.node(n.name, "computed", dt)
@@ -159,18 +122,72 @@ def _run(cfg, cache=None, jobs=1, force=False, dry_run=False, reporter=None, fai
 
     with _renamed_logs(cache.tmp, cfg.output_dir):
         _compute(cfg, nodes, todo, jobs, do, res)
+    finish(cfg, nodes, cache, res, reporter, t_start)
+    return res
+
+
+def plan(nodes, cache, force, res):
+    """The names of the nodes to compute: every cached node whose entry is missing (all with
+    `force`), and nothing else; res.plan and res.cached are filled. Sources are read only when a
+    product that needs them is computed."""
+    todo = []
+    for n in nodes.values():
+        if not n.cached:
+            continue
+        hit = not force and cache.get(n.key) is not None
+        res.plan[n.name] = "cached" if hit else "compute"
+        if hit:
+            res.cached.append(n.name)
+        else:
+            todo.append(n.name)
+    return todo
+
+
+def compute_node(cfg, nodes, n, cache, source, force=False, fail_after=None):
+    """Compute node `n` into its cache entry (published atomically, bake.cache.EntryCache.put) from
+    the entries of its inputs; `source(name)` gives a source node's environment. Used by this
+    scheduler's threads and by the Dask workers of bake.pipeline.distributed alike."""
+
+    def entry(name):
+        return cache.path(nodes[name].key), cache.info(nodes[name].key)
+
+    def fill(folder):
+        if n.kind == "write":
+            e, info = entry(n.product)
+            prod = cfg.products[n.product]
+            label = cfg.sources[prod["source"]]["input"] if "source" in prod else None
+            out = graph.write_product(n, e, info, folder, source_label=label)
+        elif n.kind == "target":
+            out = graph.write_target(n, {i: entry(i) for i in n.inputs}, folder)
+        else:
+            env = source(n.inputs[0]) if n.inputs else None
+            out = graph.compute_product(n, env, folder)
+        if fail_after == n.name:
+            raise KeyboardInterrupt(f"simulated kill inside {n.name}")
+        return out
+
+    try:
+        cache.put(n.key, fill, replace=force)
+    except BakeError as exc:
+        # Name the output file, not the cache folder it was being written in.
+        if exc.where and "/files/" in exc.where and str(cache.tmp) in exc.where:
+            exc.where = str(Path(cfg.output_dir) / exc.where.split("/files/", 1)[1])
+            exc.args = (exc.line(),)
+        raise
+
+
+def finish(cfg, nodes, cache, res, reporter, t_start):
+    """After every node of res's plan is in the cache: the cached nodes' timings, then the outputs
+    and the manifest as one set (bake.pipeline.manifest.materialize) and bake-run.json."""
     for name in res.cached:
         info = cache.info(nodes[name].key)
         res.timings[name] = {"status": "cached", "seconds": 0.0, "computed_seconds": info.get("seconds")}
         reporter.node(name, "cached", 0.0)
     res.computed.sort(key=list(nodes).index)
-
-    # Outputs and manifest
     materialize(cfg, nodes, cache, res, {n.kind: code_version(n.kind) for n in nodes.values() if n.cached})
     res.seconds = time.perf_counter() - t_start
     write_report(cfg, res)
     reporter.finish(res)
-    return res
 
 
 def _compute(cfg, nodes, todo, jobs, do, res):

@@ -102,22 +102,30 @@ def _names(materials):
 GLTF_AREA = {"rect": "rect", "disk": "disk", "sphere": "sphere", "tube": "line"}
 
 
-# Scene-file products whose settings a [scene.<name>] table passes through (minus these keys,
-# which the planner fills): the table's schema is the product's own (bake.products).
-SCENE_PRODUCTS = ("lightmap",)
+# Scene-file products (bake.products: `scene_product = True`) pass a [scene.<name>] table through
+# to their settings (minus these keys, which the planner fills): the table's schema is the
+# product's own.
 PLANNED_KEYS = ("type", "source", "output", "scene", "sidecar", "environment")
+
+
+def scene_products(products=None):
+    """{name: product} of the scene products, in registry (rank) order: derived, never listed."""
+    if products is None:
+        from bake.products import registry
+
+        products = registry()
+    return {n: p for n, p in products.items() if getattr(p, "scene_product", False)}
 
 
 def scene_product_tables(products):
     """{name: schema} of the [scene.<name>] tables: each scene product's settings schema."""
     out = {}
-    for name in SCENE_PRODUCTS:
-        if name in products:
-            frag = products[name].schema()
-            props = {k: v for k, v in frag["properties"].items() if k not in PLANNED_KEYS}
-            out[name] = {"type": "object", "additionalProperties": False, "properties": props,
-                         "description": f"Settings of the {name} product the planner runs for the scene's lightmapped "
-                                        "nodes (bake.products." + name + ")."}
+    for name, prod in scene_products(products).items():
+        frag = prod.schema()
+        props = {k: v for k, v in frag["properties"].items() if k not in PLANNED_KEYS}
+        out[name] = {"type": "object", "additionalProperties": False, "properties": props,
+                     "description": f"Settings of the {name} product the planner runs for the scene file "
+                                    "(bake.products." + name + ")."}
     return out
 
 
@@ -156,28 +164,6 @@ def scene_materials(sc):
             m["sheen_roughness"] = [float(mat.sheen_roughness)] * 2
         out.append(m)
     return out
-
-
-def lightmap_reason(sc, env_light, lm):
-    """Why the lightmap product runs and what lights it (bake plan's sentence)."""
-    nodes = [m.name for m in sc.lightmapped]
-    shown = ", ".join(nodes[:6]) + (f" and {len(nodes) - 6} more" if len(nodes) > 6 else "")
-    lights = []
-    if env_light:
-        lights.append("the environment with visibility")
-    by_kind = {}
-    for light in sc.lights:
-        by_kind.setdefault(light.kind, []).append(light.name)
-    for kind, names in sorted(by_kind.items()):
-        what = "sun" if kind == "directional" else f"{kind} light"
-        lights.append(f"{what}{'s' if len(names) > 1 else ''} {', '.join(repr(n) for n in names)} (shadowed)")
-    emissive = sorted({m.name for m in sc.meshes if sc.material(m.material).is_emissive})
-    if emissive:
-        lights.append(f"emissive meshes {', '.join(emissive[:4])}")
-    bounces = int(lm.get("bounces", 0))
-    light_text = "; ".join(lights) if lights else "nothing (no environment and no light: the lightmap is black)"
-    return (f"lightmapped nodes ({shown}): xatlas UVs, embree rays; lit by {light_text}; "
-            + ("direct light only (bounces = 0, the default)" if bounces == 0 else f"{bounces} diffuse bounce(s)"))
 
 
 def plan(scene, sources, where="config", base_dir=None) -> Plan:
@@ -343,20 +329,13 @@ def plan(scene, sources, where="config", base_dir=None) -> Plan:
     else:
         skip("background", "convert", "the environment is not seen directly (scene.background = false)")
 
-    # -------------------------------------------------------------- lightmaps (glTF scene)
-    if sc is None:
-        skip("lightmap", "lightmap", "no scene file (scene.gltf): no geometry to lightmap")
-    elif not sc.lightmapped:
-        skip("lightmap", "lightmap", f"no node of {scene['gltf']} is lightmapped (extras.bake.lightmapped or the "
-                                     "sidecar): no unwrap, no rays")
-    else:
-        lm = dict(scene.get("lightmap", {}))
-        settings = {"type": "lightmap", "source": src, "scene": scene["gltf"], **lm, "output": "lightmap.exr"}
-        if "sidecar" in scene:
-            settings["sidecar"] = scene["sidecar"]
-        if not env_light:
-            settings["environment"] = False
-        need("lightmap", "lightmap", lightmap_reason(sc, env_light, lm), settings)
+    # -------------------------------------------------------------- scene products (glTF scene)
+    for name, prod in scene_products().items():
+        needed, reason, settings = prod.plan_scene(sc, scene, src, env_light)
+        if needed:
+            need(name, name, reason, settings)
+        else:
+            skip(name, name, reason)
 
     # -------------------------------------------------------------- engine targets
     for t in engine:

@@ -37,6 +37,14 @@ The protocol (`Product`), in the order a config run uses it:
                         pixel_format, packing; a command adds its own: texel_format, zstd,
                         target, ...). A command is read -> build -> write through these two
     report              the module of its `bake report` sweep (bake.analysis.report.<name>), or None
+    scene_product       True: a glTF scene (`scene.gltf`) calls for it; it has a [scene.<name>] table
+                        of its own settings, and the planner asks its plan_scene (BaseProduct: False)
+    plan_scene(sc, scene, src, env_light)   a scene product's decision for `bake plan`:
+                        (needed, reason, settings). sc is the bake.scene.model.Scene (None when the
+                        config names no scene file), scene the [scene] table (its [scene.<name>]
+                        table is scene.get(name, {})), src the source lighting the scene, env_light
+                        whether the environment lights it; settings are the product's config entry
+                        (type, source, output, ...) when needed
     code_roots          the modules whose import closure is its code version, the code part of its
                         cache key (bake.pipeline.keys; BaseProduct: its own package). Declare
                         more only for code it runs without importing it
@@ -140,6 +148,7 @@ class BaseProduct:
 
     rank = 100
     reads_source = False
+    scene_product = False
     output_schema = {"$ref": "#/$defs/path"}
     report = None
 

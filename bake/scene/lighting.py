@@ -102,7 +102,7 @@ from bake.envmap import LUMA, REC709
 from bake.errors import ConfigError, InputError
 from bake.scene.model import LIGHT_KINDS
 
-from . import bases as B
+from bake.scene import bases as B
 
 SHADOW_EPSILON = 1e-4  # pbrt-v3's ShadowEpsilon: shadow rays to a light point end 0.01 % short
 GROUPS = 16  # independent sample groups per strategy (errors of non-linear fits: +-18 % at K = 16)

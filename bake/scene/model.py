@@ -74,7 +74,7 @@ class Light:
     point/spot in candela (intensity), area lights in nits (radiance, cd/m^2).
 
     Area-light geometry (the reader, bake.scene.gltf, places them so from the node; the
-    integrator, bake.products.lightmap.lighting, samples them so):
+    integrator, bake.scene.lighting, samples them so):
       rect    centred at `position`, `width` along `tangent`, `height` along direction x tangent;
               one-sided, emitting along `direction` (the node's -Z)
       disk    centred at `position`, in the plane normal to `direction`; one-sided, along `direction`
@@ -138,3 +138,21 @@ class Scene:
     @property
     def lightmapped(self):
         return [m for m in self.meshes if m.lightmapped]
+
+
+def lit_by(sc, env_light):
+    """What lights a scene, as `bake plan` says it: the environment (when it lights the scene), each
+    kind of punctual and area light by name (all shadowed), the emissive meshes."""
+    lights = []
+    if env_light:
+        lights.append("the environment with visibility")
+    by_kind = {}
+    for light in sc.lights:
+        by_kind.setdefault(light.kind, []).append(light.name)
+    for kind, names in sorted(by_kind.items()):
+        what = "sun" if kind == "directional" else f"{kind} light"
+        lights.append(f"{what}{'s' if len(names) > 1 else ''} {', '.join(repr(n) for n in names)} (shadowed)")
+    emissive = sorted({m.name for m in sc.meshes if sc.material(m.material).is_emissive})
+    if emissive:
+        lights.append(f"emissive meshes {', '.join(emissive[:4])}")
+    return "; ".join(lights) if lights else "nothing (no environment and no light)"

@@ -1,4 +1,4 @@
-"""Lightmap bases (bake/products/lightmap/bases.py): what HL2, SH L1 and AHD store and reconstruct
+"""Lightmap bases (bake/scene/bases.py): what HL2, SH L1 and AHD store and reconstruct
 for known incident radiance -- a single direction and a uniform sky -- against closed forms, the
 same through the integrator, energy never created, the AHD errors' calibration, the shader
 forms, and the twins (tests/reference/irradiance_ref.hl2, lightmap_ref.sh_l1_basis)."""
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from bake.errors import ConfigError
-from bake.products.lightmap import bases as B
-from bake.products.lightmap import lighting as Lt
+from bake.scene import bases as B
+from bake.scene import lighting as Lt
 from bake.scene.model import Light
 from tests.reference import irradiance_ref
 from tests.reference import lightmap_ref as R

@@ -1,4 +1,4 @@
-"""The lightmap lighting integrator (bake/products/lightmap/lighting.py) against closed forms and the
+"""The lightmap lighting integrator (bake/scene/lighting.py) against closed forms and the
 float64 twins of tests/reference/lightmap_ref.py (a brute-force tracer with analytic spheres):
 the floor of an open-top box under a uniform sky, the visibility beside a sphere on a plane, AO
 in the inner corner of two planes, punctual lights, the sun, area lights, emissive triangles, a
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from bake.errors import ConfigError, InputError
-from bake.products.lightmap import lighting as Lt
+from bake.scene import lighting as Lt
 from bake.scene.model import Light
 from tests.reference import lightmap_ref as R
 

@@ -27,7 +27,7 @@ import pytest
 from bake import ingest, products
 from bake.envmap import EnvMap
 from bake.errors import ConfigError, InputError
-from bake.products.lightmap import bases as B
+from bake.scene import bases as B
 from bake.products.lightmap import build
 from bake.products.lightmap.product import check_settings
 from bake.scene import generate, gltf, raster, rays

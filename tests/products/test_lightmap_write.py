@@ -28,7 +28,7 @@ import pytest
 
 from bake import fileio
 from bake.errors import BakeError, ConfigError, FormatError
-from bake.products.lightmap import bases as B
+from bake.scene import bases as B
 from bake.products.lightmap import gltf as G
 from bake.products.lightmap import write as W
 from bake.scene import generate, gltf, unwrap

@@ -463,7 +463,7 @@ def test_irradiance_map_in_bc6h(tmp_path):
 
 
 def test_lightmap_layers_in_bc6h(tmp_path):
-    from bake.products.lightmap import bases as B
+    from bake.scene import bases as B
     from bake.products.lightmap import write as W
 
     meta = {"conventions": {b.name: b.convention() for b in B.make(list(B.BASES))}}

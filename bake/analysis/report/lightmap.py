@@ -313,7 +313,7 @@ class Texels:
 
 def texels(baked, exact_fn):
     """Texels of a Baked (bake.products.lightmap.build) with their exact values (module docstring)."""
-    from bake.products.lightmap import bases as B
+    from bake.scene import bases as B
     from bake.products.lightmap import write as W
 
     scene = baked.scene

@@ -96,7 +96,7 @@ def command(scene, out, env_spec, basis, occlusion, sidecar, texel_density, atla
     from bake.products.lightmap.product import check_settings
     from bake.progress import Reporter
 
-    from bake.products.lightmap.bases import BASES
+    from bake.scene.bases import BASES
     from bake.products.lightmap.build import OCCLUSION_CHANNELS
 
     product = get("lightmap")

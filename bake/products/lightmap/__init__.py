@@ -1,9 +1,8 @@
 """Lightmaps: a glTF scene's lightmapped nodes baked into texture atlases, per basis of the notes.
 
 The package, one concept per module:
-    lighting.py   the integrator: incident-radiance projections, AO, bent normals, sky visibility at
-                  surface points, with shadows (environment MIS, lights, emissive triangles, bounces)
-    bases.py      what a texel stores per basis (irradiance, hl2, sh_l1, ahd) and how a shader reads it
+    (the integrator, bake.scene.lighting, and the bases a texel stores, bake.scene.bases, are the
+    scene stage's: probes use them too)
     build.py      the bake: read -> unwrap -> raster -> unocclude -> gather -> post (bake.scene.*)
     write.py      the atlas images (EXR / KTX2 / DDS) and their JSON description
     gltf.py       the glTF copy: lightmap UVs as TEXCOORD_1 and the image references
@@ -13,4 +12,4 @@ Units: irradiance E in the scene's glTF units, not divided by pi (a Lambertian s
 rho shows rho E / pi). Frame: glTF's, which is bake's environment frame (bake.scene.model).
 """
 
-from bake.products.lightmap.bases import BASES, SH_RECONSTRUCTIONS  # noqa: F401
+from bake.scene.bases import BASES, SH_RECONSTRUCTIONS  # noqa: F401

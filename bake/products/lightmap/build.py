@@ -102,8 +102,8 @@ import numpy as np
 
 from bake.envmap import LUMA, REC709
 from bake.errors import ConfigError, InputError, NonFiniteError
-from bake.products.lightmap import bases as B
-from bake.products.lightmap import lighting as Lt
+from bake.scene import bases as B
+from bake.scene import lighting as Lt
 from bake.products.lightmap import write as W
 
 STAGES = ("read", "unwrap", "raster", "unocclude", "gather", "post")

@@ -21,9 +21,9 @@ from pathlib import Path
 
 from bake.pipeline.presets import QUALITY_PRESETS
 from bake.products import EXR_FORMATS, BaseProduct, option_check, setting
-from bake.products.lightmap.bases import BASES, SH_RECONSTRUCTIONS
+from bake.scene.bases import BASES, SH_RECONSTRUCTIONS
 from bake.products.lightmap.build import OCCLUSION_CHANNELS
-from bake.products.lightmap.lighting import SAMPLERS
+from bake.scene.lighting import SAMPLERS
 from bake.writers.packing import OVERRANGE_POLICIES
 
 SCENE_EXTS = (".gltf", ".glb")
@@ -117,7 +117,7 @@ class Lightmap(BaseProduct):
         sidecar: str = setting(type="string", help="TOML sidecar of node flags and area lights (default: <scene stem>"
                                ".bake.toml beside the scene when it exists; bake/scene/gltf.py).")
         bases: list = setting(["irradiance"], help="Lightmap bases (default [irradiance]): irradiance, hl2, sh_l1, ahd "
-                              "(bake/products/lightmap/bases.py).",
+                              "(bake/scene/bases.py).",
                               schema={"type": "array", "minItems": 1, "uniqueItems": True, "items": {"enum": list(BASES)}})
         occlusion: list = setting([], help="Occlusion channels (default none): ao, bent_normal, sky_visibility.",
                                   schema={"type": "array", "uniqueItems": True, "items": {"enum": list(OCCLUSION_CHANNELS)}})
@@ -166,6 +166,30 @@ class Lightmap(BaseProduct):
         q = p.pop("quality", quality)
         p.setdefault("samples", presets[q]["lightmap_samples"])
         return p
+
+    scene_product = True
+
+    def plan_scene(self, sc, scene, src, env_light):
+        """Needed when a node of the scene file is lightmapped (glTF extras or the sidecar)."""
+        if sc is None:
+            return False, "no scene file (scene.gltf): no geometry to lightmap", None
+        if not sc.lightmapped:
+            return False, (f"no node of {scene['gltf']} is lightmapped (extras.bake.lightmapped or the sidecar): "
+                           "no unwrap, no rays"), None
+        from bake.scene.model import lit_by
+
+        lm = dict(scene.get("lightmap", {}))
+        settings = {"type": "lightmap", "source": src, "scene": scene["gltf"], **lm, "output": "lightmap.exr"}
+        if "sidecar" in scene:
+            settings["sidecar"] = scene["sidecar"]
+        if not env_light:
+            settings["environment"] = False
+        nodes = [m.name for m in sc.lightmapped]
+        shown = ", ".join(nodes[:6]) + (f" and {len(nodes) - 6} more" if len(nodes) > 6 else "")
+        bounces = int(lm.get("bounces", 0))
+        return True, (f"lightmapped nodes ({shown}): xatlas UVs, embree rays; lit by {lit_by(sc, env_light)}; "
+                      + ("direct light only (bounces = 0, the default)" if bounces == 0
+                         else f"{bounces} diffuse bounce(s)")), settings
 
     def validate(self, p, key, where, cfg):
         from bake.errors import ConfigError

@@ -77,7 +77,7 @@ from pathlib import Path
 import numpy as np
 
 from bake.errors import BakeError, ConfigError, FormatError
-from bake.products.lightmap.bases import BASES
+from bake.scene.bases import BASES
 
 
 OUT_EXTS = (".exr", ".ktx2", ".dds", ".json")
@@ -113,7 +113,7 @@ CHANNELS = {basis: 3 * len(layers) for basis, layers in LAYERS.items()}
 
 @dataclass(frozen=True)
 class OcclusionLayer:
-    """One occlusion channel (bake.products.lightmap.lighting.occlusion): its channels in
+    """One occlusion channel (bake.scene.lighting.occlusion): its channels in
     <stem>.occlusion.<atlas>.exr, or one RGBA texture <stem>.<name>.<atlas>.ktx2 / .dds."""
 
     name: str  # the setting's name, the <layer> of a texture's file name

@@ -50,6 +50,10 @@ MALFORMED = 2  # exit status of a line that is not a WorkRequest (a usage error,
 TERMINATED = (129, 130, 143)  # SIGHUP, Ctrl-C, SIGTERM during a request: answer it, then stop
 
 _serving = False  # a request may not start another worker inside this one
+# One stdout and one stderr buffer for every request: click caches a wrapper per stream object it
+# has seen (click._compat's WeakKeyDictionary, whose value holds its key), so a new StringIO per
+# request would never be freed (measured: +14 MiB over 1000 `bake schema` requests).
+_captured = (io.StringIO(), io.StringIO())
 
 
 class Malformed(Exception):
@@ -97,7 +101,10 @@ def run_request(argv, sandbox=None):
     """Run `bake ARGV` in this process as a fresh process would: -> (exit status, stdout + stderr)."""
     from bake import cli, fileio
 
-    out, err = io.StringIO(), io.StringIO()
+    out, err = _captured
+    for buf in _captured:
+        buf.seek(0)
+        buf.truncate()
     here = os.getcwd()
     code = 0
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), open(os.devnull) as nothing:

@@ -11,6 +11,7 @@ import time
 
 import click
 
+from bake import runtime
 from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input
 from bake.cli.commands._output import bc6h_option, check_bc6h, overrange_option, texture_format_option
 from bake.writers.envmap import TARGETS
@@ -74,6 +75,7 @@ def command(src, out, to, size, density, exposure, fmt, bc6h, overrange, as_json
 
         pixel_type(out, fmt)
     t0 = time.perf_counter()
+    runtime.preload()  # warp's import overlaps the read (as in specular)
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
     size = size or default_size(env, to)

@@ -19,6 +19,7 @@ import time
 
 import click
 
+from bake import runtime
 from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input, product_options
 from bake.cli.commands._output import OVERRANGE_HELP, bc6h_option
 from bake.errors import ConfigError
@@ -84,6 +85,7 @@ def command(src, out, basis, window, frame, normal, size, sg_sharpness, fmt, bc6
     normal = _parse_normal(normal)
 
     t0 = time.perf_counter()
+    runtime.preload()  # warp's import overlaps the read (as in specular)
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
     product = get("irradiance")

@@ -6,8 +6,13 @@ an engine's source are cited on the line that uses them; anything not verified i
 
 Face orientation: every profile here consumes the project's own cube faces (+X,-X,+Y,-Y,+Z,-Z,
 OpenGL / KTX2 table, bake.kernels.layouts) unchanged in the texture, except glTF, whose images
-are mirrored left-right by bake.writers.gltf as the extension requires, and OpenEXR envmap=cube,
-which bake.writers.exr reorients to OpenEXR's own table. Engines with other world axes (Unreal's
+are mirrored left-right by bake.writers.gltf as the extension requires, OpenEXR envmap=cube,
+which bake.writers.exr reorients to OpenEXR's own table, and three.js, which samples every
+CubeTexture at (-x, y, z) of the world direction (WebGLBackground.js flipEnvMap = -1; the cube
+shader reads textureCube(envMap, vec3(flipEnvMap * dir.x, dir.yz)); PMREMGenerator's fromCubemap
+likewise): its profile writes the X-mirrored table C'(g) = C(-gx, gy, gz), i.e. the +-X faces
+swapped and every face mirrored left-right (`mirror_x`), so three.js shows bake's world
+(tests/writers/test_engine_renders.py renders it). Engines with other world axes (Unreal's
 Z-up, Unity's left-handed Y-up) are reached with the light's rotation, not by re-ordering faces.
 
 SH conventions (9 x 3, order l00, l1-1, l10, l11, l2-2, l2-1, l20, l21, l22):
@@ -47,6 +52,7 @@ class Target:
     min_face: int  # the chain stops at this face size (1 = full chain)
     dds_header: str = "dx10"
     bc6h_profile: str = None  # the BC6H encoder profile when the format is bc6h (None: bc6h.DEFAULT_PROFILE)
+    mirror_x: bool = False  # write C'(g) = C(-gx, gy, gz): the engine samples its cubes X-mirrored
     notes: str = ""
     cite: str = ""
 
@@ -61,11 +67,13 @@ TARGETS = {t.name: t for t in (
                  "(roughness 1). Filament's own tools write KTX1; its ktxreader reads KTX2 (unverified for "
                  "uncompressed float formats)",
            cite="google/filament shaders/src/light_indirect.fs (perceptualRoughnessToLod)"),
-    Target("three", ".ktx2", "rgba16f", "engine", "radiance", "OpenGL/KTX2 (unchanged)", 1,
+    Target("three", ".ktx2", "rgba16f", "engine", "radiance", "X-mirrored: +-X swapped, faces mirrored left-right", 1,
+           mirror_x=True,
            notes="three.js builds its own PMREM from an environment (PMREMGenerator); r187 KTX2Loader returns an "
                  "uncompressed KTX2 cube as a 2D DataTexture, so write a lat-long (.exr/.hdr) for it instead; "
                  "SH goes to LightProbe.sh (SphericalHarmonics3)",
-           cite="three.js examples/jsm/loaders/KTX2Loader.js (r187); src/math/SphericalHarmonics3.js"),
+           cite="three.js examples/jsm/loaders/KTX2Loader.js (r187); src/math/SphericalHarmonics3.js; "
+                "src/renderers/webgl/WebGLBackground.js (flipEnvMap)"),
     Target("unity", ".dds", "rgba16f", "unity", "radiance", "OpenGL/KTX2 (unchanged)", 1,
            notes="Unity reads mip = UNITY_SPECCUBE_LOD_STEPS * r (1.7 - 0.7 r) with LOD_STEPS = 6 (7 mips); "
                  "SH convention of SphericalHarmonicsL2 not verified",
@@ -131,6 +139,16 @@ def target_table_markdown():
     return "\n".join(rows)
 
 
+def mirror_x(faces):
+    """The X-mirrored table of a cube (6, h, w, ...) in bake's face order (+X, -X, +Y, -Y, +Z, -Z;
+    OpenGL table: +-X faces have sc = -+z, tc = -y; +-Y sc = x; +Z sc = x; -Z sc = -x): the texel
+    at g holds the radiance along (-gx, gy, gz). x -> -x maps face +X to -X and back with the
+    same (y, z), where sc changes sign, and keeps every other face, whose sc is +-x: so the +-X
+    faces swap and every face's columns reverse."""
+    f = np.asarray(faces)
+    return np.ascontiguousarray(f[[1, 0, 2, 3, 4, 5]][:, :, ::-1])
+
+
 def write_for_target(path, target, specular_levels, *, irradiance_sh=None, roughness=None, sh_convention="radiance",
                      overrange="error", fmt=None, supercompress=None, dds_header=None, metadata=None, bc6h_profile=None,
                      **extra):
@@ -174,6 +192,8 @@ def write_for_target(path, target, specular_levels, *, irradiance_sh=None, rough
     fmt = fmt or t.fmt
     if bc6h_profile is None and fmt == "bc6h":
         bc6h_profile = t.bc6h_profile  # the target's own, when its definition names one
+    if t.mirror_x:
+        specular_levels = [mirror_x(lv) for lv in specular_levels]
     paths = write_texture(path, specular_levels, kind="cube", fmt=fmt, metadata=md, overrange=overrange,
                           supercompress=supercompress, bc6h_profile=bc6h_profile, **opts)
     if path.suffix.lower() == ".dds":

@@ -125,6 +125,9 @@ def axes_files(tmp_path_factory):
     bake_cli("convert", "procedural:axes", "axes.ktx2", "--to", "cube", "--size", "16", cwd=d)
     bake_cli("specular", "procedural:axes", "axes.gltf", "--target", "gltf", "--size", "32", "--quality", "draft", cwd=d)
     bake_cli("convert", DISK_SPEC, "disk.ktx2", "--to", "cube", "--size", "64", cwd=d)
+    # the three target: the engine's own (X-mirrored) table, bake.writers.targets.mirror_x
+    bake_cli("specular", "procedural:axes", "axes_three.ktx2", "--target", "three", "--size", "16", cwd=d)
+    bake_cli("specular", DISK_SPEC, "disk_three.ktx2", "--target", "three", "--size", "64", cwd=d)
     bake_cli("specular", DISK_SPEC, "disk.gltf", "--target", "gltf", "--size", "64", "--quality", "draft", cwd=d)
     return d
 
@@ -150,7 +153,8 @@ PEAK_TOL_DEG = 3.0
 
 @pytest.fixture(scope="module")
 def three_background(axes_files):
-    return run_page("three_background.html", axes_files, "files=axes.ktx2,disk.ktx2")["results"]
+    return run_page("three_background.html", axes_files,
+                    "files=axes.ktx2,disk.ktx2,axes_three.ktx2,disk_three.ktx2")["results"]
 
 
 # three.js samples a CubeTexture (not a render target) at (-x, y, z) of the view direction:
@@ -170,12 +174,16 @@ def test_three_background_follows_threes_cube_convention(three_background):
     assert angle_deg(seen, THREE_CONVENTION @ DISK) < PEAK_TOL_DEG, (seen, THREE_CONVENTION @ DISK)
 
 
-@pytest.mark.xfail(strict=True, reason="bake's KTX2 (also --target three) is the OpenGL table of a right-handed "
-                   "world; three.js mirrors X for every CubeTexture, so world +X shows bake's -X (cyan): "
-                   "request for bake/writers/targets.py (three: write the X-mirrored table)")
-def test_three_background_shows_bakes_world(three_background):
-    bad = check_axes(three_background["axes.ktx2"]["samples"], lambda d: d)
+def test_three_target_shows_bakes_world(three_background):
+    """--target three writes the X-mirrored table, so three.js shows bake's world: each axis
+    colour where its axis is, and the off-axis disk where bake put it (a mirror inside a face
+    would move it by >= 30 degrees)."""
+    r = three_background["axes_three.ktx2"]
+    assert r["vkFormat"] == 97 and r["levels"] == 1  # the three target is radiance only (three prefilters)
+    bad = check_axes(r["samples"], lambda d: d)
     assert not bad, "\n".join(bad)
+    seen = peak_direction(three_background["disk_three.ktx2"])
+    assert angle_deg(seen, DISK) < PEAK_TOL_DEG, (seen, DISK)
 
 
 # Babylon.js 9.37 reads EXT_lights_image_based's faces (bake mirrors each about its vertical axis,

@@ -11,7 +11,9 @@ File layout (KTX 2.0 spec, section 3 "File Structure"):
 
 Inside a level: face (+X,-X,+Y,-Y,+Z,-Z) -> rows top first -> texels left to right, which is
 what `KTXorientation = "rd"` (right, down) states. A cube has faceCount 6, pixelDepth 0 and
-layerCount 0 (not an array).
+layerCount 0 (not an array); a cube array (kind "cube_array", levels (L, 6, N, N, C)) has
+faceCount 6 and layerCount L, each level layer-major then face (sec. 3.10: for each layer, for each
+face, the rows).
 
 The data format descriptor is the Khronos Data Format Specification 1.3 basic block
 (versionNumber 2): colour model RGBSDA, primaries BT.709, linear transfer, one sample per channel
@@ -147,13 +149,25 @@ def _align(n, a):
 
 def ktx2_bytes(levels, *, kind="cube", fmt="rgba16f", metadata=None, supercompress=None,
                overrange="error", where=None, bc6h_profile=None):
-    """Build a KTX2 file in memory. `levels`: largest first; cube (6, N, N, C), 2d (H, W, C).
-    `bc6h_profile`: the BC6H encoder's quality for fmt "bc6h" (bake.writers.bc6h.PROFILES)."""
+    """Build a KTX2 file in memory. `levels`: largest first; cube (6, N, N, C), 2d (H, W, C),
+    cube_array (L, 6, N, N, C). `bc6h_profile`: the BC6H encoder's quality for fmt "bc6h"
+    (bake.writers.bc6h.PROFILES)."""
     if fmt not in VK_FORMATS:
         raise FormatError(where, f"KTX2 writer has no vkFormat for {fmt!r} (expected one of {', '.join(VK_FORMATS)})")
     if supercompress not in SUPERCOMPRESSION:
         raise FormatError(where, f"unknown supercompression {supercompress!r} (expected None or 'zstd')")
-    levels = check_levels(levels, kind, where)
+    layers = 0
+    if kind == "cube_array":  # each layer's chain checked as a cube, then stored layer-major
+        levels = [np.asarray(lv, dtype=np.float32) for lv in levels]
+        if not levels or any(lv.ndim != 5 or lv.shape[0] != levels[0].shape[0] or lv.shape[0] < 1 for lv in levels):
+            raise FormatError(where, "cube array levels must be (L, 6, N, N, C) with the same L >= 1 (expected layers "
+                                     "of cubes, faces +X,-X,+Y,-Y,+Z,-Z)")
+        layers = levels[0].shape[0]
+        for k in range(layers):
+            check_levels([lv[k] for lv in levels], "cube", where)
+        levels = [lv.reshape((-1,) + lv.shape[2:]) for lv in levels]
+    else:
+        levels = check_levels(levels, kind, where)
     vf = VK_FORMATS[fmt]
     texel_bytes = get_format(fmt).texel_bytes
     raw = pack_levels(levels, fmt, overrange=overrange, where=where, bc6h_profile=bc6h_profile)
@@ -188,8 +202,8 @@ def ktx2_bytes(levels, *, kind="cube", fmt="rgba16f", metadata=None, supercompre
 
     header = IDENTIFIER + struct.pack(
         "<9I", vf.vk, vf.type_size, w0, h0, 0,  # pixelDepth 0: not 3D
-        0,  # layerCount 0: not an array
-        6 if kind == "cube" else 1, n, SUPERCOMPRESSION[supercompress])
+        layers,  # layerCount: 0, not an array, or the cube array's L
+        1 if kind == "2d" else 6, n, SUPERCOMPRESSION[supercompress])
     index = struct.pack("<IIIIQQ", dfd_off, len(dfd), kvd_off, len(kvd), 0, 0)
     level_index = b"".join(struct.pack("<QQQ", offsets[i], len(stored[i]), len(raw[i])) for i in range(n))
     out = header + index + level_index + dfd + kvd + bytes(body)

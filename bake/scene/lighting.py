@@ -1162,6 +1162,23 @@ def sample_blocks(count, groups):
     return [(g, a, min(a + SAMPLE_CHUNK, bounds[g + 1])) for g in range(groups) for a in range(bounds[g], bounds[g + 1], SAMPLE_CHUNK)]
 
 
+def tracing_context(tracer, *, environment=None, lights=(), emissive=None, samples=None, bounces=0, albedo=None,
+                    russian_roulette=False, offset=None, seed=0, sampler="sobol"):
+    """The integrator's sources, random numbers and tracing (visible, shadowed, direct,
+    path_radiance, rays) for a caller that runs its own estimators over another domain than
+    gather's hemisphere (the sphere of a light probe: bake.products.probes.trace). The same
+    checks as gather; `lights` are bake.scene.model.Light, made LightSources here."""
+    samples = samples or Samples()
+    samples.check()
+    if not isinstance(bounces, (int, np.integer)) or bounces < 0:
+        raise ConfigError("bounces", f"{bounces!r} (expected an integer >= 0; 0 = direct light only)")
+    if bounces > 0 and albedo is None:
+        raise ConfigError("bounces", f"{bounces} bounces without an albedo(prim) callback (expected the materials' base colour)")
+    sources = [light_source(l, i) for i, l in enumerate(lights)]
+    return _Context(tracer, environment, sources, emissive, samples, bounces, albedo, russian_roulette,
+                    offset or offset_origin, RandomNumbers(sampler, seed), 0.0, None)
+
+
 def gather(surface, tracer, *, bases=("irradiance",), environment=None, lights=(), emissive=None, samples=None,
            bounces=0, albedo=None, russian_roulette=False, offset=None, seed=0, sampler="sobol", luma=None,
            sh_reconstruction="linear", keep_projections=False):

@@ -1,7 +1,14 @@
-"""bake batch: many configs, or one config over a folder of environments, on all local cores.
+"""bake batch: many configs, or one config over a folder of environments, on all local cores
+or on a Dask cluster.
 
     bake batch configs/*.toml --keep-going
     bake batch --envs hdris/ --config configs/default.toml --out out/hdris
+    bake batch --envs hdris/ --config configs/default.toml --cluster local:2
+    bake batch configs/*.toml --scheduler tcp://HOST:8786 --cache-dir /shared/bake
+
+With --scheduler or --cluster the items' product graphs run node by node as Dask tasks keyed by
+their content keys (bake/pipeline/distributed.py, docs/distributed.md); the outputs, the table and
+the report are the same as a local batch's.
 
 Each item is one `bake run` (bake/pipeline/scheduler.py) in a worker process sharing the product cache; the
 kernels of each worker get cores / jobs threads. A summary table goes to stdout, a JSON report to
@@ -112,6 +119,18 @@ def run_item(item):
 def _not_run(item):
     return {"item": item["label"], "config": item["config"], "env": item.get("env"), "ok": False, "status": "not run",
             "skipped": True, "error": NOT_RUN, "seconds": 0.0}
+
+
+def _cluster_option(ctx, param, value):
+    """--cluster local[:N] -> ("local", N or None); a bad value is a usage error."""
+    if value is None:
+        return None
+    from bake.pipeline.distributed import parse_cluster
+
+    try:
+        return ("local", parse_cluster(value))
+    except BakeError as exc:
+        raise click.BadParameter(exc.what, ctx=ctx, param=param) from None
 
 
 # ------------------------------------------------------------------------------ validation
@@ -231,9 +250,15 @@ def table(rows):
 @click.option("--report", "report", type=click.Path(dir_okay=False), default=None,
               help="JSON report (default <out>/batch-report.json, or out/batch-report.json).")
 @click.option("--force", is_flag=True, help="Recompute every node of every item.")
+@click.option("--scheduler", "scheduler", metavar="ADDRESS", default=None,
+              help="Run the product graphs on an existing Dask cluster (tcp://HOST:PORT; needs a cache folder "
+                   "every worker sees).")
+@click.option("--cluster", "cluster", metavar="local[:N]", default=None, callback=_cluster_option,
+              help="Run the product graphs on a Dask LocalCluster of N worker processes (default: all cores).")
 @cache_option
 @log_options
-def command(configs, envs, config, jobs, keep_going, out, report, force, cache_dir, log_format, quiet):
+def command(configs, envs, config, jobs, keep_going, out, report, force, scheduler, cluster, cache_dir, log_format,
+            quiet):
     """Run many configs, or one config over a folder of environments, in parallel."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
@@ -242,13 +267,27 @@ def command(configs, envs, config, jobs, keep_going, out, report, force, cache_d
     from bake.progress import Reporter, choose_mode
     from bake.runtime import thread_count
 
+    if scheduler is not None and cluster is not None:
+        raise click.UsageError("give --scheduler ADDRESS or --cluster local[:N], not both")
+    if jobs is not None and (scheduler is not None or cluster is not None):
+        raise click.UsageError("--jobs sets the local pool; with Dask the workers are --cluster local:N's "
+                               "(or the existing cluster's)")
     items = items_for(configs, envs, config, out, cache_dir, force)
     report = Path(report) if report else Path(out or "out") / "batch-report.json"
     check_items(items, report)
-    cores = thread_count()
-    jobs = min(jobs or cores, len(items))
     rep = Reporter(choose_mode(log_format, quiet))
-    rep.line(f"bake batch: {len(items)} item(s), {jobs} worker(s)", event_kind="start", items=len(items), jobs=jobs)
+    dask = None
+    if scheduler is not None or cluster is not None:
+        from bake.pipeline import distributed
+
+        dask = distributed.Cluster(scheduler=scheduler, workers=None if scheduler else cluster[1])
+        jobs = dask.workers
+        rep.line(f"bake batch: {len(items)} item(s), {jobs} worker(s) on {dask.describe()}", event_kind="start",
+                 items=len(items), jobs=jobs, dask=dask.describe())
+    else:
+        cores = thread_count()
+        jobs = min(jobs or cores, len(items))
+        rep.line(f"bake batch: {len(items)} item(s), {jobs} worker(s)", event_kind="start", items=len(items), jobs=jobs)
     t0 = time.perf_counter()
     rows = {}
 
@@ -259,7 +298,12 @@ def command(configs, envs, config, jobs, keep_going, out, report, force, cache_d
                  event_kind="item", **{k: row.get(k) for k in ("item", "ok", "error", "seconds")})
 
     stop = False
-    if jobs == 1:
+    if dask is not None:
+        try:
+            distributed.run_batch(dask, items, cache_dir=cache_dir, keep_going=keep_going, record=record)
+        finally:
+            dask.close()
+    elif jobs == 1:
         for it in items:
             if stop:
                 break
@@ -295,6 +339,9 @@ def command(configs, envs, config, jobs, keep_going, out, report, force, cache_d
     failed = [r for r in ordered if r.get("status") == "failed"]
     doc = {"items": ordered, "ok": counts["ok"], "failed": counts["failed"], "not_run": counts["not run"], "jobs": jobs,
            "seconds": round(time.perf_counter() - t0, 3)}
+    if dask is not None:
+        doc["dask"] = {"cluster": dask.kind, "address": dask.address, "workers": dask.workers,
+                       "allowed_failures": dask.allowed_failures}
     report.parent.mkdir(parents=True, exist_ok=True)
     write_text(report, json.dumps(doc, indent=1) + "\n")
     if not quiet:

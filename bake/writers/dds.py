@@ -16,6 +16,9 @@ Header choices:
     size instead (DDSD_LINEARSIZE: "the total number of bytes in the top level texture for a
     compressed texture", DDS_HEADER dwPitchOrLinearSize), ceil(w/4) * ceil(h/4) * 16, and every
     level (2x2 and 1x1 too) stores whole 4x4 blocks (bake.writers.bc6h).
+  * 3d: DDSD_DEPTH, dwDepth = D, caps COMPLEX, caps2 = VOLUME (0x200000), DX10 TEXTURE3D (4);
+    2d_array: DX10 arraySize = the layer count (no legacy form). One level each: the slices or
+    layers follow one another, rows top first (the volume layout of the programming guide).
   * header="legacy" writes RGBA16F / RGBA32F with the D3DFMT FourCCs 113 / 116 and no DX10
     header, for readers that reject DX10 (older engine importers).
 
@@ -33,6 +36,7 @@ References:
 import struct
 
 from bake.errors import FormatError
+from bake.writers.ktx2 import VOLUME_KINDS, volume_level
 from bake.writers.packing import check_levels, get_format, level_bytes, pack_levels
 
 DXGI_FORMATS = {"rgba32f": 2, "rgba16f": 10, "rg32f": 16, "b10g11r11": 26, "rg16f": 34, "e5b9g9r9": 67,
@@ -46,12 +50,16 @@ _DDPF_FOURCC = 0x4
 _DDSCAPS_COMPLEX, _DDSCAPS_TEXTURE, _DDSCAPS_MIPMAP = 0x8, 0x1000, 0x400000
 _DDSCAPS2_CUBEMAP_ALLFACES = 0x200 | 0xFC00  # CUBEMAP | +X -X +Y -Y +Z -Z
 _D3D10_RESOURCE_DIMENSION_TEXTURE2D = 3
+_D3D10_RESOURCE_DIMENSION_TEXTURE3D = 4
+_DDSD_DEPTH = 0x800000
+_DDSCAPS2_VOLUME = 0x200000
 _D3D11_RESOURCE_MISC_TEXTURECUBE = 0x4
 
 
 def dds_bytes(levels, *, kind="cube", fmt="rgba16f", header="dx10", overrange="error", where=None,
               bc6h_profile=None):
-    """Build a DDS file in memory. `levels`: largest first; cube (6, N, N, C), 2d (H, W, C).
+    """Build a DDS file in memory. `levels`: largest first; cube (6, N, N, C), 2d (H, W, C); 3d
+    (dwDepth D, caps2 VOLUME, DX10 TEXTURE3D) and 2d_array (DX10 arraySize D) one level (D, H, W, C).
     `bc6h_profile`: the BC6H encoder's quality for fmt "bc6h" (bake.writers.bc6h.PROFILES)."""
     if fmt not in DXGI_FORMATS:
         raise FormatError(where, f"DDS writer has no DXGI format for {fmt!r} (expected one of {', '.join(DXGI_FORMATS)})")
@@ -59,7 +67,13 @@ def dds_bytes(levels, *, kind="cube", fmt="rgba16f", header="dx10", overrange="e
         raise FormatError(where, f"unknown DDS header {header!r} (expected one of {', '.join(HEADERS)})")
     if header == "legacy" and fmt not in D3DFMT_LEGACY:
         raise FormatError(where, f"the legacy DDS header has no FourCC for {fmt} (expected rgba16f or rgba32f, or header='dx10')")
-    levels = check_levels(levels, kind, where)
+    if kind in VOLUME_KINDS:  # one level (D, H, W, C): a 3D texture or a 2D array, row-major
+        if kind == "2d_array" and header == "legacy":
+            raise FormatError(where, "a 2d_array texture needs the DX10 header (expected header='dx10')")
+        levels, n_slices = volume_level(levels, kind, fmt, where)
+    else:
+        levels = check_levels(levels, kind, where)
+        n_slices = 1
     tf = get_format(fmt)
     n = len(levels)
     h0, w0 = levels[0].shape[-3], levels[0].shape[-2]
@@ -76,18 +90,24 @@ def dds_bytes(levels, *, kind="cube", fmt="rgba16f", header="dx10", overrange="e
         flags |= _DDSD_MIPMAPCOUNT
         caps |= _DDSCAPS_COMPLEX | _DDSCAPS_MIPMAP
     caps2 = 0
+    if kind == "3d":
+        flags |= _DDSD_DEPTH
+        caps |= _DDSCAPS_COMPLEX
+        caps2 = _DDSCAPS2_VOLUME
     if kind == "cube":
         caps |= _DDSCAPS_COMPLEX
         caps2 = _DDSCAPS2_CUBEMAP_ALLFACES
     fourcc = struct.unpack("<I", b"DX10")[0] if header == "dx10" else D3DFMT_LEGACY[fmt]
     pixel_format = struct.pack("<8I", 32, _DDPF_FOURCC, fourcc, 0, 0, 0, 0, 0)
-    head = struct.pack("<7I", 124, flags, h0, w0, pitch_or_linear_size, 0, n if n > 1 else 0)
+    head = struct.pack("<7I", 124, flags, h0, w0, pitch_or_linear_size, n_slices if kind == "3d" else 0,
+                       n if n > 1 else 0)
     head += b"\0" * (11 * 4) + pixel_format + struct.pack("<5I", caps, caps2, 0, 0, 0)
     assert len(head) == 124
     out = bytearray(b"DDS " + head)
     if header == "dx10":
         misc = _D3D11_RESOURCE_MISC_TEXTURECUBE if kind == "cube" else 0
-        out += struct.pack("<5I", DXGI_FORMATS[fmt], _D3D10_RESOURCE_DIMENSION_TEXTURE2D, misc, 1, 0)
+        dim = _D3D10_RESOURCE_DIMENSION_TEXTURE3D if kind == "3d" else _D3D10_RESOURCE_DIMENSION_TEXTURE2D
+        out += struct.pack("<5I", DXGI_FORMATS[fmt], dim, misc, n_slices if kind == "2d_array" else 1, 0)
 
     packed = pack_levels(levels, fmt, overrange=overrange, where=where,  # per level: faces in order
                          bc6h_profile=bc6h_profile)

@@ -143,6 +143,25 @@ def key_value_data(metadata):
     return out
 
 
+# Kinds of one (D, H, W, C) level: a 3D texture (pixelDepth D, faceCount 1, layerCount 0) or a 2D
+# array (pixelDepth 0, layerCount D); KTX 2.0 sec. 3.4 and 3.10: a level's data is its layers,
+# then its z slices, each image rows top first, so both are the array in row-major order.
+VOLUME_KINDS = ("3d", "2d_array")
+
+
+def volume_level(levels, kind, fmt, where=None):
+    """The one level of a 3d / 2d_array texture, checked: ([level float32 (D, H, W, C)], D). No
+    mip chain (a probe volume has none) and no block format (BC6H blocks are 2D)."""
+    if len(levels) != 1:
+        raise FormatError(where, f"a {kind} texture takes one level, got {len(levels)} (expected no mip chain)")
+    lv = np.asarray(levels[0], dtype=np.float32)
+    if lv.ndim != 4 or min(lv.shape[:3]) < 1:
+        raise FormatError(where, f"{kind} level has shape {lv.shape} (expected (D, H, W, C), each >= 1)")
+    if get_format(fmt).block > 1:
+        raise FormatError(where, f"{fmt} is a block format (expected an uncompressed format for a {kind} texture)")
+    return [lv], lv.shape[0]
+
+
 def _align(n, a):
     return -(-n // a) * a
 
@@ -150,13 +169,13 @@ def _align(n, a):
 def ktx2_bytes(levels, *, kind="cube", fmt="rgba16f", metadata=None, supercompress=None,
                overrange="error", where=None, bc6h_profile=None):
     """Build a KTX2 file in memory. `levels`: largest first; cube (6, N, N, C), 2d (H, W, C),
-    cube_array (L, 6, N, N, C). `bc6h_profile`: the BC6H encoder's quality for fmt "bc6h"
+    cube_array (L, 6, N, N, C), 3d / 2d_array one level (D, H, W, C). `bc6h_profile`: the BC6H encoder's quality for fmt "bc6h"
     (bake.writers.bc6h.PROFILES)."""
     if fmt not in VK_FORMATS:
         raise FormatError(where, f"KTX2 writer has no vkFormat for {fmt!r} (expected one of {', '.join(VK_FORMATS)})")
     if supercompress not in SUPERCOMPRESSION:
         raise FormatError(where, f"unknown supercompression {supercompress!r} (expected None or 'zstd')")
-    layers = 0
+    layers = depth = 0
     if kind == "cube_array":  # each layer's chain checked as a cube, then stored layer-major
         levels = [np.asarray(lv, dtype=np.float32) for lv in levels]
         if not levels or any(lv.ndim != 5 or lv.shape[0] != levels[0].shape[0] or lv.shape[0] < 1 for lv in levels):
@@ -166,6 +185,9 @@ def ktx2_bytes(levels, *, kind="cube", fmt="rgba16f", metadata=None, supercompre
         for k in range(layers):
             check_levels([lv[k] for lv in levels], "cube", where)
         levels = [lv.reshape((-1,) + lv.shape[2:]) for lv in levels]
+    elif kind in VOLUME_KINDS:  # one level (D, H, W, C): z slices (3d) or layers (2d_array), row-major
+        levels, n_slices = volume_level(levels, kind, fmt, where)
+        depth, layers = (n_slices, 0) if kind == "3d" else (0, n_slices)
     else:
         levels = check_levels(levels, kind, where)
     vf = VK_FORMATS[fmt]
@@ -201,9 +223,9 @@ def ktx2_bytes(levels, *, kind="cube", fmt="rgba16f", metadata=None, supercompre
         pos = start + len(stored[i])
 
     header = IDENTIFIER + struct.pack(
-        "<9I", vf.vk, vf.type_size, w0, h0, 0,  # pixelDepth 0: not 3D
-        layers,  # layerCount: 0, not an array, or the cube array's L
-        1 if kind == "2d" else 6, n, SUPERCOMPRESSION[supercompress])
+        "<9I", vf.vk, vf.type_size, w0, h0, depth,  # pixelDepth: 0, not 3D, or the 3d kind's D
+        layers,  # layerCount: 0, not an array, or the cube array's / 2d_array's L
+        6 if kind in ("cube", "cube_array") else 1, n, SUPERCOMPRESSION[supercompress])
     index = struct.pack("<IIIIQQ", dfd_off, len(dfd), kvd_off, len(kvd), 0, 0)
     level_index = b"".join(struct.pack("<QQQ", offsets[i], len(stored[i]), len(raw[i])) for i in range(n))
     out = header + index + level_index + dfd + kvd + bytes(body)

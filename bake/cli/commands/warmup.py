@@ -1,0 +1,191 @@
+"""bake warmup: fill warp's kernel cache before the first real run (CI images, `make install`).
+
+The first run of a command on an empty cache compiles its kernels (5-7 s on top of the warm
+time, issue 20). Kernels here are built by factories per layout, lobe, basis and order
+(kernels/resample.py, prefilter.py, sh.py, ...), so "every kernel" is the set the products build:
+warmup runs every product of the registry (bake.products.registry) on a small procedural
+environment in every layout (bake.layouts.names()), once with its defaults (the draft quality
+preset, sizes cut to SIZE) and once more for each value of each of its settings that has choices
+(one at a time), and array settings take every value their schema names. Nothing is listed by
+hand: a new product, layout or choice is warmed up without editing this file. A product that
+cannot be built from settings alone (one that reads a scene or other files) is reported as
+skipped; its kernels compile on its first run.
+
+The builds run in PROCESSES worker processes (default: the usable cores), each with one kernel
+thread, spread so that different processes tend to compile different modules; two processes
+compiling the same module is safe (warp builds in a private folder and renames) but wasted.
+
+Warp keys a CPU object by its module's content hash and, in the object's file name, a hash of the
+LLVM version, the target triple and (with -march=native, warp's default) the host's ISA features
+(warp/_src/context.py, _get_cpu_target_hash). A cache folder copied from a machine of the same
+CPU kind is therefore loaded as is; one from another kind holds objects under other names, which
+warp does not look at: it compiles its own beside them (tests/cli/test_warmup.py simulates it).
+"""
+
+import dataclasses
+import itertools
+import json
+import os
+import re
+import sys
+import time
+
+import click
+
+SIZE = 32  # the largest output size a warmup build uses: kernels do not depend on sizes
+SOURCE_SIZE = 32  # the procedural source, before it is resampled into each layout
+
+
+def _array_values(meta):
+    """Every value an array setting's schema names: its items' enum, or the literal alternatives
+    of its items' pattern (`^(a|b|c)$`)."""
+    items = (meta.get("schema") or {}).get("items") or {}
+    if "enum" in items:
+        return list(items["enum"])
+    m = re.fullmatch(r"\^\((.*)\)\$", items.get("pattern", ""))
+    if m:
+        return [alt for alt in m.group(1).split("|") if re.fullmatch(r"[A-Za-z0-9_]+", alt)]
+    return None
+
+
+def variants(product):
+    """The settings of every warmup build of `product`: the defaults, then one choice changed at a
+    time. -> list of dicts, or a string saying why the product cannot be warmed up."""
+    from bake.pipeline.config import QUALITY_PRESETS
+    from bake.products import _fields
+
+    base = product.defaults()
+    choices = []
+    for f, m in _fields(product.Settings):
+        if m["choices"] is not None:
+            choices += [(f.name, c) for c in m["choices"] if c != base.get(f.name)]
+            base.setdefault(f.name, m["choices"][0])
+        elif m["type"] == "integer" and f.name.endswith("size") and (base.get(f.name) or SIZE + 1) > SIZE:
+            base[f.name] = SIZE if f.name == "size" else 1
+        elif m["required"] and f.name not in base:
+            values = _array_values(m) if m["type"] in (None, "array") else None
+            if not values:
+                return f"setting {f.name!r} has no default to build with"
+            base[f.name] = values
+    out = []
+    for name, value in [(None, None), *choices]:
+        p = dict(base) if name is None else {**base, name: value}
+        try:
+            out.append(product.resolve(p, "draft", QUALITY_PRESETS))
+        except Exception as exc:  # noqa: BLE001 - a combination the product refuses is not a warmup
+            if name is None:
+                return f"its defaults do not resolve: {exc}"
+    return out
+
+
+def jobs():
+    """[(product name, settings, source layout or None)] of every build, and {product: why skipped}."""
+    from bake import layouts
+    from bake.products import registry
+
+    found, skipped = [], {}
+    for name, product in registry().items():
+        got = variants(product)
+        if isinstance(got, str):
+            skipped[name] = got
+            continue
+        sources = layouts.names() if product.reads_source else [None]
+        found += [(name, p, src) for src in sources for p in got]
+    # round-robin over the sources: neighbours in the list (run at the same time) differ in layout
+    by_src = {}
+    for j in found:
+        by_src.setdefault(j[2], []).append(j)
+    order = [j for group in itertools.zip_longest(*by_src.values()) for j in group if j is not None]
+    return order, skipped
+
+
+_envs = {}
+
+
+def _source(layout):
+    if layout not in _envs:
+        from bake import ingest
+        from bake.resample import resample
+
+        sky = ingest.load(f"procedural:sky:size={SOURCE_SIZE}")
+        _envs[layout] = sky if sky.layout == layout else resample(sky, layout, SIZE // 2 if layout == "cube" else SIZE)
+    return _envs[layout]
+
+
+def _build(job):
+    """Run one build in a worker process: -> (job index, seconds, error text or None)."""
+    i, (name, p, src) = job
+    from bake.products import get
+
+    t0 = time.perf_counter()
+    try:
+        get(name).build(dict(p), _source(src) if src else None)
+        err = None
+    except Exception as exc:  # noqa: BLE001 - reported per build; the others still warm up
+        err = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    return i, time.perf_counter() - t0, err
+
+
+def _init_process():
+    os.environ["BAKE_THREADS"] = "1"  # parallel over processes; each build's launches on one thread
+    from bake import runtime
+
+    runtime.warp()
+
+
+def _modules(root):
+    try:
+        return {e.name for e in os.scandir(root) if e.is_dir() and e.name.startswith("wp_")}
+    except OSError:
+        return set()
+
+
+def run(processes=None, log=None):
+    """Run every warmup build; -> summary dict (also what --json prints)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bake import runtime
+
+    wp = runtime.warp()
+    root = wp.config.kernel_cache_dir
+    before = _modules(root)
+    todo, skipped = jobs()
+    processes = max(1, processes or runtime.thread_count())
+    t0 = time.perf_counter()
+    failed = []
+    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter each: no threads forked mid-state
+    with ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_init_process) as pool:
+        for done, (i, seconds, err) in enumerate(pool.map(_build, enumerate(todo)), 1):
+            name, p, src = todo[i]
+            if err is not None:
+                failed.append({"product": name, "source": src, "settings": p, "error": err})
+            if log is not None:
+                log(f"[{done}/{len(todo)}] {name} from {src or '-'}: {'failed: ' + err if err else f'{seconds:.2f} s'}")
+    after = _modules(root)
+    return {"cache": str(root), "builds": len(todo), "processes": processes,
+            "seconds": round(time.perf_counter() - t0, 2), "modules": len(after),
+            "compiled": len(after - before), "failed": failed, "skipped": skipped}
+
+
+@click.command(name="warmup")
+@click.option("--processes", "-j", type=click.IntRange(min=1), default=None,
+              help="Worker processes (default: the usable cores, or $BAKE_THREADS).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.option("--verbose", "-v", is_flag=True, help="One line per build on stderr.")
+def command(processes, as_json, verbose):
+    """Compile every kernel bake builds into the kernel cache (for CI images and `make install`):
+    every product in every layout and every choice, in parallel over the cores."""
+    summary = run(processes, log=(lambda line: click.echo(line, err=True)) if verbose else None)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        click.echo(f"warmup: {summary['builds']} builds on {summary['processes']} process(es) in "
+                   f"{summary['seconds']:.1f} s; {summary['compiled']} kernel module(s) compiled, "
+                   f"{summary['modules']} in {summary['cache']}")
+        for name, why in summary["skipped"].items():
+            click.echo(f"  skipped {name}: {why} (its kernels compile on its first run)")
+    for f in summary["failed"]:
+        click.echo(f"warning: warmup: {f['product']} from {f['source']} {f['settings']}: {f['error']}", err=True)
+    if summary["failed"]:
+        sys.exit(1)

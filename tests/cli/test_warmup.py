@@ -1,0 +1,72 @@
+"""`bake warmup`: the builds it runs are derived (every product, layout and choice), and a kernel
+cache folder copied between machines is reused when the CPU kind matches and rebuilt, never an
+error, when it does not (warp names CPU objects by a hash of the LLVM version, the target triple
+and the host's ISA features; bake/cli/commands/warmup.py)."""
+
+import dataclasses
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_the_builds_cover_every_product_layout_and_choice():
+    from bake import layouts
+    from bake.cli.commands.warmup import jobs
+    from bake.products import _fields, registry
+
+    todo, skipped = jobs()
+    for name, product in registry().items():
+        if name in skipped:
+            assert skipped[name], name  # a reason is given
+            continue
+        mine = [(p, src) for n, p, src in todo if n == name]
+        want = set(layouts.names()) if product.reads_source else {None}
+        assert {src for _, src in mine} == want, name
+        for f, m in _fields(product.Settings):
+            for c in m["choices"] or ():
+                assert any(p.get(f.name) == c for p, _ in mine), (name, f.name, c)
+    assert set(registry()) - set(skipped), "nothing would be warmed up"
+
+
+def _run(cache, argv, cwd):
+    env = {**os.environ, "BAKE_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "bake", *argv], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=900)
+
+
+def _objects(cache):
+    return {p.relative_to(cache) for p in Path(cache).rglob("wp_*/*.o")}
+
+
+@pytest.mark.slow
+def test_a_copied_cache_is_reused_or_rebuilt(tmp_path):
+    """A: cold run compiles. B = a copy of A (same machine kind): nothing compiled. C = a copy whose
+    objects carry another target hash (what another CPU kind leaves): the run succeeds, its own
+    objects are compiled beside the foreign ones, and the output bytes are the same."""
+    argv = ["convert", "procedural:sky:size=16", "out.exr", "--to", "cube", "--size", "8"]
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for d in (a, b, c):
+        (d / "work").mkdir(parents=True)
+    r = _run(a, argv, a / "work")
+    assert r.returncode == 0, r.stderr
+    built = _objects(a)
+    assert built and all(re.search(r"\.cpu[0-9a-f]{8}\.o$", str(p)) for p in built), built
+    shutil.copytree(a / "warp", b / "warp")
+    r = _run(b, argv, b / "work")
+    assert r.returncode == 0, r.stderr
+    assert _objects(b) == built  # loaded as is
+    shutil.copytree(a / "warp", c / "warp")
+    for p in _objects(c):
+        (c / p).rename(c / re.sub(r"\.cpu[0-9a-f]{8}\.o$", ".cpu0badc0de.o", str(p)))
+    foreign = _objects(c)
+    r = _run(c, argv, c / "work")
+    assert r.returncode == 0 and "error" not in r.stderr, r.stderr
+    assert _objects(c) >= foreign | built  # its own objects compiled, the foreign ones left alone
+    assert (c / "work" / "out.exr").read_bytes() == (a / "work" / "out.exr").read_bytes()

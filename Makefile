@@ -10,6 +10,7 @@ install: .venv/installed
 	python3 -m venv .venv
 	.venv/bin/pip install -q --upgrade pip
 	.venv/bin/pip install -q -e '.[test,bench,dask]'
+	$(BAKE) warmup
 	touch $@
 
 # The main job on a built-in procedural sky: nothing is downloaded.

@@ -66,5 +66,5 @@ def command(out, size, taps, chain_size, mapping, envs, fmt, zstd, dds_header, o
     written = product.write(out, arrays, stored, {"texel_format": fmt, "overrange": overrange, "zstd": zstd,
                                                   "dds_header": dds_header})
     fit = stored["fit"]
-    click.echo(f"lookup {taps} tap {size}x{size}, {len(envs)} environments: {seconds:.2f} s, mean error "
-               f"{fit['mean_plain_error']:.4f} (plain) -> {fit['mean_fit_error']:.4f} (fitted) -> {', '.join(written)}")
+    click.echo(f"lookup {taps} tap {size}x{size}, {len(envs)} environments: {seconds:.2f} s, median cell error "
+               f"{fit['median_plain_error']:.4f} (plain) -> {fit['median_fit_error']:.4f} (fitted) -> {', '.join(written)}")

@@ -77,7 +77,7 @@ FIT_ENVS = (
     "procedural:axes",
 )
 FRAMES = 24  # (normal, view) frames per environment and cell
-RULE_ORDER = 10  # target rule: RULE_ORDER^2 Gauss-Legendre nodes per segment (2 segments), see target_rule
+RULE_ORDER = 12  # target rule: RULE_ORDER^2 Gauss-Legendre nodes per segment (2 segments), see target_rule
 T_NODES = 21  # arc nodes t_m = (m / (T - 1))^2 of the tabulated chain reads
 DR_MAX = 0.2  # |dr| <= DR_MAX (roughness units): 1.4 levels of a 128 chain either way
 DR_GRID = 11  # offsets of the grid search over [-DR_MAX, DR_MAX]
@@ -579,8 +579,8 @@ def build(size=DEFAULT_SIZE, taps=1, envs=FIT_ENVS, chain_size=CHAIN_SIZE, mappi
         "chain": {"size": int(chain_size), "quality": CHAIN_QUALITY, "mapping": mapping, "env_size": ENV_SIZE},
         "fit": {"frames": FRAMES, "rule_nodes": 2 * RULE_ORDER * RULE_ORDER, "arc_nodes": T_NODES,
                 "dr_max": DR_MAX, "reg": REG, "iterations": int(stats["iterations"]),
-                "mean_fit_error": round(float(stats["fit_error"].mean()), 6),
-                "mean_plain_error": round(float(stats["plain_error"].mean()), 6)},
+                "median_fit_error": round(float(np.median(stats["fit_error"])), 6),
+                "median_plain_error": round(float(np.median(stats["plain_error"])), 6)},
         "seconds": {"prepare": round(t1 - t0, 3), "fit": round(t2 - t1, 3)},
         "conventions": conventions(int(taps), mapping),
     }

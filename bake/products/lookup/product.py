@@ -2,6 +2,8 @@
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from bake.products import BaseProduct, option_check, setting
 from bake.products import lookup
 
@@ -42,8 +44,8 @@ class Lookup(BaseProduct):
         table, meta, stats = lookup.build(size=s["size"], taps=s["taps"], envs=s["envs"], chain_size=s["chain_size"],
                                           mapping=s["mapping"], files=s.get("files"))
         meta = {k: v for k, v in meta.items() if k != "seconds"}  # timings go to the run report
-        error = {"metric": "mean relative L1 error of the fitted lookup over the fitting set (J, per cell, mean)",
-                 "value": float(stats["fit_error"].mean())}
+        error = {"metric": "relative L1 error of the fitted lookup over the fitting set (J without REG), median cell",
+                 "value": float(np.median(stats["fit_error"]))}
         return {"table": table}, meta, error
 
     def load(self, arrays, meta):

@@ -334,3 +334,21 @@ def test_cli_writes_table_and_snippets_and_refuses_bad_input(tmp_path, capsys):
     code, _, err = run_bake(capsys, ["lookup", tmp_path / "x.png"])
     assert code == 1 and "expected one of .ktx2 .dds .exr .json .h" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lut.glsl", "lut.hlsl", "lut.json"]
+
+
+def test_cached_table_fits_once_and_refits_a_damaged_entry(tmp_path, monkeypatch, analytic):
+    monkeypatch.setenv("BAKE_CACHE_DIR", str(tmp_path))
+    calls = []
+
+    def small_build(size, taps):  # the default fit is ~20 s: the cache logic is what is tested here
+        calls.append(size)
+        return lk.fit([analytic], size=size, taps=taps, n_frames=8)[0], {}, {}
+
+    monkeypatch.setattr(lk, "build", small_build)
+    a = lk.cached_table(size=2)
+    b = lk.cached_table(size=2)
+    assert calls == [2] and a.tobytes() == b.tobytes() and a.shape == (2, 2, 2)
+    (entry,) = (tmp_path / "lookup").glob("*.json")
+    entry.write_bytes(entry.read_bytes()[:-20])  # truncated: fails its seal, fitted again
+    c = lk.cached_table(size=2)
+    assert calls == [2, 2] and c.tobytes() == a.tobytes()

@@ -699,3 +699,35 @@ def frame_errors(fenv, table, roughness, novs, n_frames=FRAMES, salt=1, dfg_tabl
         fitted.append(np.abs(shade(fenv.chain, nrm, v, r, table, dfg_table=dfg_table) - I).sum() / den)
         plain.append(np.abs(shade_plain(fenv.chain, nrm, v, r, dfg_table=dfg_table) - I).sum() / den)
     return np.array(fitted), np.array(plain)
+
+
+# ---------------------------------------------------------------------------- the preview's table
+CACHE_BYTES = 16 << 20  # the kept default tables (a 32^2 table is ~20 KB of JSON)
+
+
+def cached_table(size=DEFAULT_SIZE, taps=1):
+    """The default fit (FIT_ENVS, CHAIN_SIZE, MAPPING) at `size` / `taps`, kept in
+    $BAKE_CACHE_DIR/lookup keyed by the settings and the code version of this package's import
+    closure (bake.codeversion), so that `bake preview --lookup fitted` fits once (~20 s) and then
+    reads ~1 ms. A damaged or stale entry is fitted again; a read-only cache only costs the fit."""
+    from bake import cache
+    from bake.codeversion import code_version
+    from bake.runtime import cache_dir
+
+    validate(size, taps)
+    store = cache.Store(cache_dir() / "lookup", ".json", CACHE_BYTES)
+    key = ("table", int(size), int(taps), FIT_ENVS, CHAIN_SIZE, CHAIN_QUALITY, MAPPING, ENV_SIZE)
+    path = store.path(code_version((__name__,)), key)
+    try:
+        doc = cache.unseal(path.read_bytes())
+    except OSError:
+        doc = None
+    if doc is not None and doc.get("key") == repr(key):
+        cache.used(path)
+        return np.array(doc["table"], np.float32).reshape(doc["shape"])
+    table, _, _ = build(size=size, taps=taps)
+    try:
+        store.publish(path, [cache.seal({"key": repr(key), "shape": list(table.shape), "table": table.ravel().tolist()})])
+    except OSError:
+        pass
+    return table

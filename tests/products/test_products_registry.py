@@ -126,7 +126,7 @@ def test_registry_is_every_product_folder():
     found = sorted(p.name for p in (ROOT / "bake" / "products").iterdir() if (p / "__init__.py").exists())
     reg = products.registry()
     assert sorted(reg) == found
-    assert list(reg) == ["convert", "specular", "irradiance", "dfg", "ltc", "lightmap", "lookup",
+    assert list(reg) == ["convert", "specular", "irradiance", "dfg", "ltc", "lightmap", "lookup", "probes",
                          "reflection_probes"]  # by rank: schema and report order
     for p in reg.values():
         assert isinstance(p, products.Product), p
@@ -138,7 +138,7 @@ def test_defaults_are_the_settings_dataclasses():
     assert config.DEFAULTS["specular"] == {"layout": "cube", "lobe": "ggx", "min_size": 1, "mapping": "linear",
                                            "first_mip": 0, "overrange": "error"}
     assert config.DEFAULTS["dfg"] == {"size": 128, "kind": "all"}
-    assert config.ENV_PRODUCTS == ("convert", "specular", "irradiance", "lightmap", "reflection_probes")
+    assert config.ENV_PRODUCTS == ("convert", "specular", "irradiance", "lightmap", "probes", "reflection_probes")
 
 
 def test_a_broken_protocol_is_refused(tmp_path, monkeypatch):

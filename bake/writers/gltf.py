@@ -9,8 +9,18 @@ README and schema):
     not be provided": the smallest given mip should be about 16 x 16 and hold roughness 1, and
     "the various mip levels evenly map to roughness values from 0 to 1", i.e. mip m of N holds
     perceptual roughness m / (N - 1) (Babylon.js: lodGenerationScale = (N - 1) / log2(size)).
-  * "each saved image must be flipped about its vertical axis" (glTF texture space): our faces
-    (OpenGL / KTX2 orientation) are mirrored left-right.
+  * faces "adhere to the standard orientations" and "each saved image must be flipped about its
+    vertical axis" (glTF texture space). The words leave the frame open; bake writes what the
+    extension's reference loader, Babylon.js, shows as bake's world in a right-handed scene
+    (scene.useRightHandedSystem, glTF coordinates unconverted), measured in headless Chromium
+    (tests/writers/test_engine_renders.py, an off-axis disk on each of the six faces). Babylon
+    samples its cubes at (x, y, -z) of a right-handed direction (its cubes are left-handed) and
+    uploads each image top row first, so the file holds the z-mirrored table, each image upside
+    down: faces [rot180(+X), rot180(-X), +Y, -Y, rot180(-Z), rot180(+Z)] of bake's OpenGL table
+    (`gltf_faces`). In Babylon's default left-handed scene the loader turns the geometry by
+    (x, y, z) -> (-x, y, z) but not the environment, which then shows turned 180 degrees about +Y:
+    `rotation` [0, 1, 0, 0] (a half turn about Y; Babylon inverts rotations in left-handed scenes,
+    and a half turn is its own inverse) puts it back.
   * PNG with 4 channels = RGBD HDR; JPEG / 3-channel PNG = LDR. KTX2 or EXR are not allowed.
   * `irradianceCoefficients`: "spherical harmonic coefficients for irradiance up to l=2, a 9x3
     array", citing Ramamoorthi & Hanrahan 2001. Here: E(n) = sum_i c_i Y_i(n), the irradiance
@@ -92,14 +102,23 @@ def png_bytes(rgba8):
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b"")
 
 
+def gltf_faces(faces):
+    """bake's cube (6, h, w, ...) in the OpenGL table -> the six images as the file holds them (module
+    docstring): the z-mirrored table (C'(g) = C(gx, gy, -gz): +-Z swapped, columns of +-X and +-Z
+    reversed, rows of +-Y reversed), each image then stored top row last (rows reversed)."""
+    f = np.asarray(faces)
+    rot = lambda a: a[::-1, ::-1]  # noqa: E731 (a half turn of one image)
+    return [rot(f[0]), rot(f[1]), f[2], f[3], rot(f[5]), rot(f[4])]
+
+
 def gltf_face_images(levels, overrange="error", where=None):
-    """Cube chain -> per mip, per face PNG bytes (mirrored left-right, RGBD)."""
+    """Cube chain -> per mip, per face PNG bytes (gltf_faces' orientation, RGBD)."""
     flat = np.concatenate([lv[..., :3].reshape(-1, 3) for lv in levels])
     apply_range_policy(flat, _RGBD, overrange=overrange, where=where)
     out = []
     for lv in levels:
         rgb = np.clip(lv[..., :3], 0.0, RGBD_MAX)
-        out.append([png_bytes(rgbd_encode(rgb[f][:, ::-1])) for f in range(6)])
+        out.append([png_bytes(rgbd_encode(np.ascontiguousarray(img))) for img in gltf_faces(rgb)])
     return out
 
 

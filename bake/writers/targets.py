@@ -6,7 +6,7 @@ an engine's source are cited on the line that uses them; anything not verified i
 
 Face orientation: every profile here consumes the project's own cube faces (+X,-X,+Y,-Y,+Z,-Z,
 OpenGL / KTX2 table, bake.kernels.layouts) unchanged in the texture, except glTF, whose images
-are mirrored left-right by bake.writers.gltf as the extension requires, OpenEXR envmap=cube,
+bake.writers.gltf writes in the frame of the extension's reference loader (Babylon.js), OpenEXR envmap=cube,
 which bake.writers.exr reorients to OpenEXR's own table, and three.js, which samples every
 CubeTexture at (-x, y, z) of the world direction (WebGLBackground.js flipEnvMap = -1; the cube
 shader reads textureCube(envMap, vec3(flipEnvMap * dir.x, dir.yz)); PMREMGenerator's fromCubemap
@@ -58,7 +58,7 @@ class Target:
 
 
 TARGETS = {t.name: t for t in (
-    Target("gltf", ".glb", "rgbd-png", "linear", "ext-irradiance", "glTF: faces mirrored left-right", 16,
+    Target("gltf", ".glb", "rgbd-png", "linear", "ext-irradiance", "Babylon.js frame: z-mirrored, images upside down", 16,
            notes="EXT_lights_image_based: mips map evenly to roughness 0..1; the smallest mip ~16x16 is roughness 1",
            cite="KhronosGroup/glTF extensions/2.0/Vendor/EXT_lights_image_based/README.md; Babylon.js "
                 "EXT_lights_image_based loader: lodGenerationScale = (N - 1) / log2(specularImageSize)"),

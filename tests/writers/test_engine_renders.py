@@ -117,6 +117,10 @@ def check_axes(samples, mapping):
 # diagonal, so a mirror inside a face (which the axis colours cannot show) moves the disk.
 DISK = np.array([1.0, 0.5, -0.3]) / np.linalg.norm([1.0, 0.5, -0.3])
 DISK_SPEC = "procedural:direction:dir=1/0.5/-0.3:radius=6:intensity=5"
+# one such disk on each face (major axis +X, -X, +Y, -Y, +Z, -Z), off its axes and diagonals
+FACE_DISKS = [(1.0, 0.5, -0.3), (-1.0, 0.3, 0.5), (0.4, 1.0, -0.25), (-0.3, -1.0, 0.45), (0.35, -0.5, 1.0),
+              (-0.45, 0.3, -1.0)]
+FACE_DISK_SPECS = [f"procedural:direction:dir={x:g}/{y:g}/{z:g}:radius=6:intensity=5" for x, y, z in FACE_DISKS]
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +133,8 @@ def axes_files(tmp_path_factory):
     bake_cli("specular", "procedural:axes", "axes_three.ktx2", "--target", "three", "--size", "16", cwd=d)
     bake_cli("specular", DISK_SPEC, "disk_three.ktx2", "--target", "three", "--size", "64", cwd=d)
     bake_cli("specular", DISK_SPEC, "disk.gltf", "--target", "gltf", "--size", "64", "--quality", "draft", cwd=d)
+    for i, spec in enumerate(FACE_DISK_SPECS):  # one off-axis disk on each face: each face's own orientation
+        bake_cli("specular", spec, f"disk{i}.gltf", "--target", "gltf", "--size", "64", "--quality", "draft", cwd=d)
     return d
 
 
@@ -186,23 +192,21 @@ def test_three_target_shows_bakes_world(three_background):
     assert angle_deg(seen, DISK) < PEAK_TOL_DEG, (seen, DISK)
 
 
-# Babylon.js 9.37 reads EXT_lights_image_based's faces (bake mirrors each about its vertical axis,
-# the extension's rule) into a RawCubeTexture. Measured here, in glTF coordinates:
-#   right-handed scene: the faces' axes map by (x, y, -z) (+-Z swapped), and bake's disk (on its
-#                       +X face) is seen at (x, -y, z): upside down inside the face;
-#   left-handed scene (Babylon's default; the loader's (x, y, z) -> (-x, y, z)): faces (-x, y, z)
-#                       (+-X swapped), the disk at (-x, -y, -z): on the face where the axis
-#                       colours say, but turned 180 degrees inside it.
-# No single reflection or rotation of the sphere explains either mode's pair: these pin what
-# Babylon shows today (a change in bake's gltf writer or in Babylon shows up here), and the
-# strict xfail below is the real requirement: Babylon must show bake's world.
-BABYLON_SEEN = {"rh": (np.diag([1.0, 1.0, -1.0]), np.diag([1.0, -1.0, 1.0])),
-                "lh": (np.diag([-1.0, 1.0, 1.0]), np.diag([-1.0, -1.0, -1.0]))}
+# Babylon.js (the extension's reference loader) in a right-handed scene (useRightHandedSystem:
+# glTF coordinates unconverted) must show bake's world: bake.writers.gltf writes the faces so
+# (its docstring: Babylon reads its cubes at (x, y, -z), each image uploaded top row first). In
+# Babylon's default left-handed scene the loader turns the geometry by (x, y, z) -> (-x, y, z) and
+# leaves the environment as it is, so bake's world shows turned a half turn about +Y (pinned: a
+# change in Babylon or in bake's writer shows up here; docs/writers.md gives the rotation that
+# undoes it). Before this orientation (images only mirrored left-right) Babylon showed +-Z
+# swapped and each face upside down (right-handed).
+BABYLON_SEEN = {"rh": np.eye(3), "lh": np.diag([-1.0, 1.0, -1.0])}
 
 
 @pytest.fixture(scope="module")
 def babylon_pages(axes_files):
-    return run_page("babylon_background.html", axes_files, "files=axes.gltf,disk.gltf")["results"]
+    files = ",".join(["axes.gltf"] + [f"disk{i}.gltf" for i in range(len(FACE_DISKS))])
+    return run_page("babylon_background.html", axes_files, f"files={files}")["results"]
 
 
 @pytest.fixture(params=["rh", "lh"])
@@ -210,23 +214,19 @@ def babylon_background(request, babylon_pages):
     return request.param, babylon_pages[request.param]
 
 
-def test_babylon_background_as_measured(babylon_background):
+def test_babylon_shows_bakes_world(babylon_background):
+    """Each axis colour where its axis is, and each face's off-axis disk where bake put it (a mirror
+    or a turn inside a face moves it by >= 30 degrees): in a right-handed scene exactly bake's
+    world, in a left-handed one that world turned a half turn about +Y."""
     mode, r = babylon_background
-    faces, inside = BABYLON_SEEN[mode]
-    bad = check_axes(r["axes.gltf"]["samples"], lambda d: faces @ d)
-    assert not bad, "\n".join(bad)
-    seen = peak_direction(r["disk.gltf"])
-    assert angle_deg(seen, inside @ DISK) < PEAK_TOL_DEG, (mode, seen)
-
-
-@pytest.mark.xfail(strict=True, reason="Babylon.js does not show bake's glTF EXT_lights_image_based world: faces "
-                   "+-Z swapped (right-handed scene) or +-X (left-handed), and each face upside down: request for "
-                   "bake/writers/gltf.py")
-def test_babylon_background_shows_bakes_world(babylon_background):
-    mode, r = babylon_background
-    bad = check_axes(r["axes.gltf"]["samples"], lambda d: d)
-    seen = peak_direction(r["disk.gltf"])
-    assert not bad and angle_deg(seen, DISK) < PEAK_TOL_DEG, ("\n".join(bad), seen)
+    seen_as = BABYLON_SEEN[mode]
+    bad = check_axes(r["axes.gltf"]["samples"], lambda d: seen_as @ d)
+    for i, d in enumerate(FACE_DISKS):
+        want = seen_as @ (np.array(d) / np.linalg.norm(d))
+        seen = peak_direction(r[f"disk{i}.gltf"])
+        if angle_deg(seen, want) >= PEAK_TOL_DEG:
+            bad.append(f"disk {i} {np.round(want, 3)} seen at {np.round(seen, 3)} ({angle_deg(seen, want):.1f} deg)")
+    assert not bad, (mode, "\n".join(bad))
 
 
 # ------------------------------------------------------------------------------ lightmap in three.js

@@ -45,6 +45,53 @@ def chain(n0=32, n_min=8, seed=7):
     return out
 
 
+# OpenGL ES 3.0 table 3.21: face -> (major axis direction, sc axis, tc axis) as vectors, so the
+# direction of texel (s, t) in [0, 1]^2 is ma + (2s - 1) sc + (2t - 1) tc.
+GL_FACES = [((1, 0, 0), (0, 0, -1), (0, -1, 0)), ((-1, 0, 0), (0, 0, 1), (0, -1, 0)),
+            ((0, 1, 0), (1, 0, 0), (0, 0, 1)), ((0, -1, 0), (1, 0, 0), (0, 0, -1)),
+            ((0, 0, 1), (1, 0, 0), (0, -1, 0)), ((0, 0, -1), (-1, 0, 0), (0, -1, 0))]
+
+
+def gl_lookup(cube, d):
+    """Nearest texel of an OpenGL-table cube (6, n, n, c) along each direction d (k, 3)."""
+    n = cube.shape[1]
+    out = []
+    for v in d:
+        k = int(np.abs(v).argmax())
+        f = 2 * k + (v[k] < 0)
+        ma, sc, tc = (np.array(a, float) for a in GL_FACES[f])
+        m = abs(v[k])
+        s, t = 0.5 * (v @ sc / m + 1), 0.5 * (v @ tc / m + 1)
+        out.append(cube[f, min(int(t * n), n - 1), min(int(s * n), n - 1)])
+    return np.array(out)
+
+
+def file_image_twin(cube, slot):
+    """What image `slot` of bake's EXT_lights_image_based file must hold, from the model of
+    Babylon.js measured in tests/writers/test_engine_renders.py: Babylon reads its cube at
+    u = (x, y, -z) of the right-handed direction, and a file image's top row is the face's
+    t = 1 row (uploaded top row first). So file pixel (row r, column c) of slot f is the face-f
+    texel (s, t) = ((c + 1/2)/n, 1 - (r + 1/2)/n) of the cube Babylon holds, which is bake's
+    radiance along (ux, uy, -uz)."""
+    n = cube.shape[1]
+    ma, sc, tc = (np.array(a, float) for a in GL_FACES[slot])
+    c, r = np.meshgrid(np.arange(n), np.arange(n))
+    s, t = (c + 0.5) / n, 1 - (r + 0.5) / n
+    u = ma + (2 * s - 1)[..., None] * sc + (2 * t - 1)[..., None] * tc
+    g = u.reshape(-1, 3) * np.array([1.0, 1.0, -1.0])
+    return gl_lookup(cube, g).reshape(n, n, -1)
+
+
+def test_gltf_faces_follow_the_twin():
+    """gltf_faces against the direction-by-direction twin: exact, on a cube of random texels (a
+    wrong face, a transposed or mirrored image all change the texels read)."""
+    from bake.writers.gltf import gltf_faces
+
+    cube = np.random.default_rng(5).random((6, 8, 8, 3))
+    for slot, img in enumerate(gltf_faces(cube)):
+        assert np.array_equal(img, file_image_twin(cube, slot)), slot
+
+
 def test_gltf_structure_and_rgbd_round_trip(tmp_path):
     levels = chain()
     sh = np.arange(27, dtype=np.float64).reshape(9, 3) / 10
@@ -63,7 +110,7 @@ def test_gltf_structure_and_rgbd_round_trip(tmp_path):
             n = 32 >> m
             assert px.shape == (n, n, 4)
             got = fromrgbd_babylon(px)
-            want = levels[m][f][:, ::-1].astype(np.float64)  # flipped about the vertical axis
+            want = file_image_twin(levels[m], f).astype(np.float64)  # Babylon's frame (twin above)
             # 8-bit gamma-2.2 quantisation: relative step 2.2/255 at the top of the range, plus the
             # absolute floor of the darkest codes
             err = np.abs(got - want) / (want.max(-1, keepdims=True) + 1e-3)
@@ -87,7 +134,7 @@ def test_glb_chunks_and_embedded_images(tmp_path):
     png = blob[view["byteOffset"]:view["byteOffset"] + view["byteLength"]]
     px = oiio_png(png, tmp_path)
     assert px.shape == (8, 8, 4)
-    want = levels[1][2][:, ::-1]
+    want = file_image_twin(levels[1], 2)
     assert (np.abs(fromrgbd_babylon(px) - want) / (want.max(-1, keepdims=True) + 1e-3)).max() < 0.02
 
 
@@ -143,7 +190,8 @@ def test_pattern_gltf_order(tmp_path):
     for m, faces in enumerate(doc["extensions"][EXTENSION]["lights"][0]["specularImages"]):
         for f, idx in enumerate(faces):
             rgb = fromrgbd_babylon(oiio_png(tmp_path / doc["images"][idx]["uri"]))[0, 0]
-            assert abs(rgb[0] - (f + 1)) < 0.06 and abs(rgb[1] - (m + 0.5)) < 0.06
+            held = [0, 1, 2, 3, 5, 4][f]  # the z-mirrored table: slots +Z and -Z hold bake's -Z and +Z
+            assert abs(rgb[0] - (held + 1)) < 0.06 and abs(rgb[1] - (m + 0.5)) < 0.06
 
 
 # ----------------------------------------------------------------- targets

@@ -76,6 +76,26 @@ def check_profile(profile, where=None):
     return profile
 
 
+TEXTURE_EXTS = (".ktx2", ".dds")  # the containers that hold BC6H blocks
+
+
+def check_pairing(fmt, profile, out=None, *, fmt_key="--format", profile_key="--bc6h", out_word="OUT"):
+    """The one pairing rule of every writer: an encoder profile only with the bc6h format, and the
+    bc6h format only in a .ktx2 / .dds output (when `out` is given). A ConfigError naming the
+    option (`profile_key` / `fmt_key`: a command's --bc6h / --format, a config's bc6h / format),
+    raised before any work."""
+    from pathlib import Path
+
+    from bake.errors import ConfigError
+
+    if profile is not None and fmt != "bc6h":
+        raise ConfigError(profile_key, f"picks the BC6H encoder's profile (expected {fmt_key} bc6h with it, got "
+                                       f"{fmt_key + ' ' + fmt if fmt else 'no ' + fmt_key})")
+    if fmt == "bc6h" and out is not None and Path(str(out)).suffix.lower() not in TEXTURE_EXTS:
+        raise ConfigError(fmt_key, f"bc6h is a block-compressed texture format (expected {out_word} .ktx2 or .dds, "
+                                   f"got {Path(str(out)).suffix or 'no extension'})")
+
+
 def block_counts(h, w):
     """(block rows, block columns) of an h x w image: partial blocks count whole."""
     return -(-h // BLOCK), -(-w // BLOCK)

@@ -50,14 +50,7 @@ def bc6h_option(f):
 
 def check_bc6h(fmt, bc6h, out=None):
     """--bc6h only with --format bc6h, and --format bc6h only for a .ktx2 / .dds OUT (when `out` is
-    given): a ConfigError before any work, not after the bake."""
-    from pathlib import Path
+    given): bake.writers.bc6h.check_pairing, the one rule."""
+    from bake.writers.bc6h import check_pairing
 
-    from bake.errors import ConfigError
-
-    if bc6h is not None and fmt != "bc6h":
-        raise ConfigError("--bc6h", f"picks the BC6H encoder's profile (expected --format bc6h with it, got "
-                                    f"{'--format ' + fmt if fmt else 'no --format'})")
-    if fmt == "bc6h" and out is not None and Path(str(out)).suffix.lower() not in (".ktx2", ".dds"):
-        raise ConfigError("--format", f"bc6h is a block-compressed texture format (expected OUT .ktx2 or .dds, got "
-                                      f"{Path(str(out)).suffix or 'no extension'})")
+    check_pairing(fmt, bc6h, out)

@@ -11,10 +11,11 @@ and, for a .ktx2 / .dds output, bc6h with its `bc6h` profile.
 from dataclasses import dataclass
 from pathlib import Path
 
-from bake.products import EXR_FORMATS, BaseProduct, mean_error, setting
+from bake.products import EXR_FORMATS, BaseProduct, mean_error, option_check, setting
 from bake.resample import DENSITY
 from bake.writers.bc6h import DEFAULT_PROFILE as BC6H_DEFAULT
 from bake.writers.bc6h import PROFILES as BC6H_PROFILES
+from bake.writers.bc6h import check_pairing
 from bake.writers.envmap import TARGETS
 from bake.writers.packing import OVERRANGE_POLICIES
 
@@ -78,17 +79,13 @@ class Convert(BaseProduct):
         except BakeError as exc:
             raise ConfigError(where, f"{key}.size: {exc.what}") from None
         fmt, bc6h, out = p.get("format"), p.get("bc6h"), p.get("output")
-        if bc6h is not None and fmt != "bc6h":
-            raise ConfigError(where, f"{key}.bc6h: picks the BC6H encoder's profile (expected format = \"bc6h\" with "
-                                     f"it, got {fmt or 'no format'})")
+        option_check(where, key, lambda: check_pairing(fmt, bc6h, out, fmt_key="format", profile_key="bc6h",
+                                                       out_word="output"))
         if out is not None and Path(out).suffix.lower() in TEXTURE_EXTS:
             try:  # what _write_texture refuses, before the bake
                 texture_kind(p["to"], Path(out).suffix.lower())
             except ConfigError as exc:
                 raise ConfigError(where, f"{key}.to: {exc.what}") from None
-        elif fmt == "bc6h" and out is not None:
-            raise ConfigError(where, f"{key}.format: bc6h is a block-compressed texture format (expected output "
-                                     f".ktx2 or .dds, got {Path(out).suffix or 'no extension'})")
 
     def planned_files(self, out, p):
         if "{face}" not in out:

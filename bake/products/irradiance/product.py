@@ -9,7 +9,7 @@ encoder's profile, bake.writers.bc6h.PROFILES).
 from dataclasses import dataclass
 from pathlib import Path
 
-from bake.products import EXR_FORMATS, BaseProduct, setting
+from bake.products import EXR_FORMATS, BaseProduct, option_check, setting
 from bake.products import irradiance as P
 from bake.products.convert.product import OVERRANGE_HELP
 from bake.products.irradiance.write import TEXTURE_EXTS, UNITS
@@ -73,9 +73,9 @@ class Irradiance(BaseProduct):
 
         out, fmt, bc6h = p.get("output"), p.get("format"), p.get("bc6h")
         if out is None:
-            if bc6h is not None and fmt != "bc6h":
-                raise ConfigError(where, f"{key}.bc6h: picks the BC6H encoder's profile (expected format = \"bc6h\" "
-                                         f"with it, got {fmt or 'no format'})")
+            from bake.writers.bc6h import check_pairing
+
+            option_check(where, key, lambda: check_pairing(fmt, bc6h, fmt_key="format", profile_key="bc6h"))
             return
         if Path(out).suffix.lower() not in TEXTURE_EXTS:  # a table: its maps are .exr files beside it
             if fmt == "bc6h":

@@ -63,9 +63,9 @@ def check_output(out, names, fmt=None, zstd=False, dds_header=None, bc6h=None):
         raise ConfigError("--dds-header", f"applies to .dds output only (got {ext})")
     if ext == ".exr" and fmt not in (None, "rgba16f", "rgba32f"):
         raise ConfigError("--format", f"OpenEXR holds half or float channels, not {fmt} (expected rgba16f or rgba32f)")
-    if bc6h is not None and fmt != "bc6h":
-        raise ConfigError("--bc6h", f"picks the BC6H encoder's profile (expected --format bc6h with it, got "
-                                    f"{fmt or 'no --format'})")
+    from bake.writers.bc6h import check_pairing
+
+    check_pairing(fmt, bc6h)
 
 
 def write_map(out, basis, env, fmt=None, overrange="error", zstd=False, dds_header=None, bc6h=None):

@@ -312,8 +312,9 @@ def check_options(out, fmt, zstd, dds_header, bc6h=None):
     if fmt in TEXTURE_ONLY_FORMATS and ext == ".exr":
         raise ConfigError("format", f"{fmt} is a KTX2 / DDS texture format (expected OUT .ktx2 or .dds, or format "
                                     f"rgba16f / rgba32f for OpenEXR)")
-    if bc6h is not None and fmt != "bc6h":
-        raise ConfigError("bc6h", f"picks the BC6H encoder's profile (expected format bc6h with it, got {fmt})")
+    from bake.writers.bc6h import check_pairing
+
+    check_pairing(fmt, bc6h, fmt_key="format", profile_key="bc6h")
     if zstd and ext != ".ktx2":
         raise ConfigError("zstd", f"zstd supercompression is a KTX2 feature (expected OUT .ktx2, got {Path(out).suffix})")
     if dds_header is not None and ext != ".dds":

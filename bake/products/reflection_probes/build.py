@@ -74,11 +74,12 @@ def bake(s, env):
             raise InputError(path, f"{len(probes)} reflection probes (expected at most {P_MAX})")
         seconds["place"] = round(time.perf_counter() - t1, 4)
         t2 = time.perf_counter()
+        seen = C.background(env if use_env else None, size, sub)
         captures, errors = [], []
         per_probe = 6 * size * size * sub * sub
         for k, pr in enumerate(probes):
             faces, err, st = C.capture(sh, tracer, pr.position, size, sub, samples, bounces=s["bounces"], seed=s["seed"],
-                                       sampler=s["sampler"], key_base=k * per_probe)
+                                       sampler=s["sampler"], key_base=k * per_probe, seen=seen)
             captures.append(faces)
             errors.append(err)
             stats.append(st)

@@ -5,9 +5,10 @@ an s x s grid inside the texel, u = (x + (i + 1/2) / s) / N, v likewise: determi
 jitter) of the radiance L(p, d) arriving at the probe p from direction d (the cube table of
 bake.kernels.layouts / bake.layouts.cube: `texture(cube, d)` returns the radiance seen along d).
 
-L(p, d). The ray p + t d (embree, bake.scene.rays) either escapes -- L is the environment's
-radiance along d (bake.scene.lighting.Environment, piecewise constant over its lat-long texels) --
-or hits a surface point y with geometric normal n_g. Then L = L_o(y -> p), the outgoing radiance
+L(p, d). The ray p + t d (embree, bake.scene.rays) either escapes -- L is the environment seen
+through the sub-direction's footprint: the environment resampled (bake.resample, filtered over
+each destination texel) to a cube of N s texels, the sub-direction being that cube's texel centre
+(`background`), so a sun smaller than a texel keeps its energy -- or hits a surface point y with geometric normal n_g. Then L = L_o(y -> p), the outgoing radiance
 toward the probe, v = -d:
 
     L_o = L_e [front face, or any face of a double-sided material]
@@ -371,7 +372,7 @@ def _shadow(vis, src, y, o, w, dist, mask):
 
 
 # --------------------------------------------------------------------------- one probe
-def radiance(sh, tracer, origin, dirs, keys, *, samples, bounces=0, seed=0, sampler="sobol"):
+def radiance(sh, tracer, origin, dirs, keys, *, samples, bounces=0, seed=0, sampler="sobol", seen=None):
     """L(origin, d) and its standard error for unit directions dirs (M, 3) -> (value (M, 3),
     error (M, 3), stats). keys (M,) uint64: the per-direction random keys. samples: a
     lighting.Samples (the gather's counts; surface / environment / area / sun / emissive also
@@ -385,7 +386,7 @@ def radiance(sh, tracer, origin, dirs, keys, *, samples, bounces=0, seed=0, samp
     stats = {"rays": M, "escaped": int((prim < 0).sum()), "back_faces": 0, "hits": 0}
     miss = prim < 0
     if sh.env is not None and miss.any():
-        value[miss] = sh.env.radiance(dirs[miss])
+        value[miss] = seen[miss] if seen is not None else sh.env.radiance(dirs[miss])
     hit = np.flatnonzero(~miss)
     if not len(hit):
         return value, np.sqrt(var), stats
@@ -435,13 +436,28 @@ def radiance(sh, tracer, origin, dirs, keys, *, samples, bounces=0, seed=0, samp
     return value, np.sqrt(var), stats
 
 
-def capture(sh, tracer, origin, size, sub, samples, *, bounces=0, seed=0, sampler="sobol", key_base=0):
+def background(env, size, sub):
+    """The environment as the capture's escaping rays see it: resampled (bake.resample, each
+    destination texel filtered over its footprint) to a cube of size x sub, one texel per
+    sub-direction, in cube_directions' order -> (6 size^2 sub^2, 3) float64, or None."""
+    if env is None:
+        return None
+    from bake.resample import resample
+
+    n = size * sub
+    cube = env.data if env.layout == "cube" and env.width == n else resample(env, "cube", n).data
+    cube = np.asarray(cube, np.float64).reshape(6, size, sub, size, sub, 3).transpose(0, 1, 3, 2, 4, 5)
+    return cube.reshape(-1, 3)
+
+
+def capture(sh, tracer, origin, size, sub, samples, *, bounces=0, seed=0, sampler="sobol", key_base=0, seen=None):
     """One probe's cube: (faces (6, size, size, 3) float64, standard error (6, size, size, 3), stats).
-    key_base offsets the random keys (probe index x texels x sub-samples)."""
+    key_base offsets the random keys (probe index x texels x sub-samples); seen: `background`'s
+    radiance per sub-direction for the rays that escape (None: the integrator's lat-long lookup)."""
     dirs = cube_directions(size, sub).reshape(-1, 3)
     keys = (np.uint64(key_base) + np.arange(len(dirs), dtype=np.uint64)).astype(np.uint64)
     val, err, stats = radiance(sh, tracer, origin, dirs, keys, samples=samples, bounces=bounces, seed=seed,
-                               sampler=sampler)
+                               sampler=sampler, seen=seen)
     n = sub * sub
     faces = Lt._scan_sum(val.reshape(6, size, size, n, 3), 3) / n
     error = np.sqrt(Lt._scan_sum((err * err).reshape(6, size, size, n, 3), 3)) / n

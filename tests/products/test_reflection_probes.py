@@ -1,0 +1,360 @@
+"""Reflection probes (bake/products/reflection_probes/): the captures against float64 twins written
+from the maths, the planner's rule, placement and its hard cases, determinism.
+
+Twins (numpy, float64, nothing imported from the product's maths):
+  * a closed box with an emissive ceiling: a wall point's radiance toward the probe is
+    rho / pi E, E = the irradiance from the uniformly emitting ceiling rectangle by Lambert's
+    contour integral E = L_e / 2 |sum_i gamma_i n . (R_i x R_i+1) / |R_i x R_i+1||, the exact
+    point-to-polygon form factor; the ceiling shows L_e; rays to the walls by slab intersection;
+  * a GGX plane under a uniform sky: the outgoing radiance int F D V (n.l) dl by a midpoint
+    quadrature over l (plus rho for the Lambert part: a plane under a uniform sky L = 1 has E = pi);
+  * open space: the environment's own chain from bake.products.specular.prefilter (the same
+    prefilter: what is compared is the capture, not the filter).
+"""
+
+import numpy as np
+import pytest
+
+from bake import ingest
+from bake.errors import InputError
+from bake.layouts.cube import texel_solid_angle
+from bake.products import get
+from bake.products import specular as sp
+from bake.products.reflection_probes import capture as C
+from bake.products.reflection_probes import place as Pl
+from bake.products.reflection_probes.product import ROUGHNESS_MAX, specular_materials
+from bake.resample import directions
+from bake.scene import generate, gltf
+from bake.scene.generate import Builder, box_faces, quad_grid
+
+P = get("reflection_probes")
+LE = 10.0  # ceiling radiance (nits)
+RHO = 0.5  # wall albedo
+
+
+def build(path, env=None, **kw):
+    s = {**P.defaults(), "scene": str(path), "size": 8, "samples": 16, "supersample": 1, **kw}
+    return P.build(s, env)
+
+
+@pytest.fixture(scope="module")
+def closed_box(tmp_path_factory):
+    """[-1, 1] x [0, 2] x [-1, 1]: floor and walls Lambertian (albedo 0.5, specular 0), the ceiling
+    a 10-nit emitter facing down (black, no reflection)."""
+    b = Builder()
+    wall = b.add_material("wall", base_color=(RHO,) * 3, metallic=0.0, roughness=1.0, specular=0.0)
+    lamp = b.add_material("lamp", base_color=(0.0,) * 3, metallic=0.0, roughness=1.0, specular=0.0,
+                          emissive=(1.0, 1.0, 1.0), emissive_strength=LE)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True, skip=("+y",))
+    b.add_mesh("walls", p, f, normals=n, material=wall)
+    p, f, n = quad_grid([-1, 2, -1], [2, 0, 0], [0, 0, 2])  # (+X) x (+Z) = -Y: faces into the box
+    b.add_mesh("ceiling", p, f, normals=n, material=lamp)
+    return b.write(tmp_path_factory.mktemp("box") / "box.gltf")
+
+
+# --------------------------------------------------------------------------- twins
+def lambert_polygon_irradiance(y, n, verts, Le):
+    """E at points y (k, 3) with normals n from a uniform polygon of radiance Le wholly above their
+    horizon: Lambert's contour integral."""
+    total = np.zeros(len(y))
+    for i in range(len(verts)):
+        a = verts[i] - y
+        c = verts[(i + 1) % len(verts)] - y
+        a = a / np.linalg.norm(a, axis=1)[:, None]
+        c = c / np.linalg.norm(c, axis=1)[:, None]
+        cr = np.cross(a, c)
+        ln = np.linalg.norm(cr, axis=1)
+        gamma = np.arccos(np.clip((a * c).sum(1), -1.0, 1.0))
+        total += gamma * (cr * n).sum(1) / np.where(ln > 0, ln, 1.0)
+    return 0.5 * Le * np.abs(total)
+
+
+def box_twin(p, d):
+    """Radiance along unit directions d (k, 3) from p inside the closed box."""
+    lo, hi = np.array([-1.0, 0.0, -1.0]), np.array([1.0, 2.0, 1.0])
+    safe = np.where(d != 0, d, 1.0)
+    t = np.where(d > 0, (hi - p) / safe, np.where(d < 0, (lo - p) / safe, np.inf))
+    ax = np.argmin(t, axis=1)
+    k = np.arange(len(d))
+    y = p + t[k, ax][:, None] * d
+    n = np.zeros_like(d)
+    n[k, ax] = -np.sign(d[k, ax])  # inward normal of the wall hit
+    ceiling = np.array([[-1, 2, -1], [1, 2, -1], [1, 2, 1], [-1, 2, 1]], np.float64)
+    L = RHO / np.pi * lambert_polygon_irradiance(y, n, ceiling, LE)
+    return np.where((ax == 1) & (d[:, 1] > 0), LE, L)
+
+
+def unit_dirs(n):
+    d = directions("cube", n, n).reshape(-1, 3).astype(np.float64)
+    return d / np.linalg.norm(d, axis=1)[:, None]
+
+
+def test_lambert_polygon_twin_matches_the_parallel_rectangle_closed_form():
+    # Howell's element-to-parallel-rectangle factor (the open_box docstring): F = 0.239457 for a
+    # 2 x 2 rectangle 2 above the point, E = pi Le F
+    E = lambert_polygon_irradiance(np.array([[0.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]),
+                                   np.array([[-1, 2, -1], [1, 2, -1], [1, 2, 1], [-1, 2, 1]], np.float64), 1.0)
+    assert E[0] == pytest.approx(np.pi * 0.239457, rel=1e-5)
+
+
+# --------------------------------------------------------------------------- cube directions
+def test_cube_directions_are_the_layouts_texel_centres_and_sub_directions_stay_in_their_texel():
+    n, s = 8, 3
+    np.testing.assert_allclose(C.texel_centres(n), directions("cube", n, n), atol=2e-7)  # float32 kernel
+    sub = C.cube_directions(n, s)
+    np.testing.assert_allclose(np.linalg.norm(sub, axis=-1), 1.0, atol=1e-14)
+    # each sub-direction is the centre of a texel of the n s cube, inside texel (x, y) of the n cube
+    fine = directions("cube", n * s, n * s).astype(np.float64).reshape(6, n, s, n, s, 3).transpose(0, 1, 3, 2, 4, 5)
+    np.testing.assert_allclose(sub, fine.reshape(6, n, n, s * s, 3), atol=2e-7)
+
+
+# --------------------------------------------------------------------------- closed form
+def test_closed_box_with_an_emissive_ceiling_matches_the_form_factor_twin(closed_box):
+    """Measured (N = 16, supersample 1, probe at the centre): solid-angle RMS relative error 7.3 %
+    at 64 samples, 2.4 % at 256, 0.63 % at 1024 (1/sqrt(S): no bias); the integrated radiance
+    within 3.4e-5 at 1024. The stated standard errors over-estimate (Owen-scrambled Sobol)."""
+    n = 16
+    arrays, meta, err = build(closed_box, size=n, samples=256, points=[[0.0, 1.0, 0.0]])
+    cap = arrays["capture.0"].astype(np.float64)
+    e = arrays["error.0"].astype(np.float64)
+    np.testing.assert_array_equal(cap[..., 0], cap[..., 1])  # grey in, grey out
+    ref = box_twin(np.array([0.0, 1.0, 0.0]), unit_dirs(n)).reshape(6, n, n)
+    om = texel_solid_angle(n, n)
+    rms = np.sqrt((om * (cap[..., 0] - ref) ** 2).sum() / (om * ref ** 2).sum())
+    assert rms < 0.035  # 2.4 % measured; 0.035 ~ 1.5x (the i.i.d. stated error says 5.8 %)
+    total = abs((om * cap[..., 0]).sum() - (om * ref).sum()) / (om * ref).sum()
+    assert total < 0.003  # 8.5e-4 measured: the noise averages out over 1536 texels
+    z = np.abs(cap[..., 0] - ref) / np.maximum(e[..., 0], 1e-12)
+    assert (z > 4).mean() < 0.01  # stated errors cover the deviations (0.07 % beyond 4 sigma measured)
+    assert np.all(cap[2, ..., 0] == pytest.approx(LE))  # the +Y face sees the emitter alone
+    assert meta["captured"][0] == {"escaped": 0, "back_faces": 0, "hits": 6 * n * n}
+
+
+def test_capture_error_falls_as_one_over_root_samples(closed_box):
+    n = 8
+    ref = box_twin(np.array([0.0, 1.0, 0.0]), unit_dirs(n)).reshape(6, n, n)
+    om = texel_solid_angle(n, n)
+    rms = []
+    for S in (32, 512):
+        cap = build(closed_box, size=n, samples=S, points=[[0.0, 1.0, 0.0]])[0]["capture.0"][..., 0]
+        rms.append(np.sqrt((om * (cap - ref) ** 2).sum() / (om * ref ** 2).sum()))
+    assert rms[1] < rms[0] / 2.5  # 16x the samples: 4x less error for an unbiased estimator (>= 2.5x asked)
+
+
+# --------------------------------------------------------------------------- GGX on a plane
+def ggx_outgoing(nov, alpha, f0, specular=1.0, grid=300):
+    """int F D V (n.l) dl over the hemisphere for a view at cos = nov (float64 midpoint rule in
+    (cos theta_l, phi), phi in [0, pi] doubled: the integrand is even in phi for v in the xz
+    plane), F = specular Schlick(f0). Good to ~1e-4 at grid 300 (grid 200 vs 800: 9e-5)."""
+    u, inverse = np.unique(np.round(nov, 12), return_inverse=True)
+    return _ggx_outgoing(u, alpha, f0, specular, grid)[inverse]
+
+
+def _ggx_outgoing(nov, alpha, f0, specular, grid):
+    v = np.stack([np.sqrt(1 - nov ** 2), np.zeros_like(nov), nov], -1)[:, None]
+    c = (np.arange(grid) + 0.5) / grid
+    ph = np.pi * (np.arange(grid) + 0.5) / grid
+    C_, PH = np.meshgrid(c, ph, indexing="ij")
+    st = np.sqrt(1 - C_ ** 2)
+    l = np.stack([st * np.cos(PH), st * np.sin(PH), C_], -1).reshape(-1, 3)[None]
+    h = l + v
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    a2 = alpha * alpha
+    D = a2 / (np.pi * ((h[..., 2] ** 2) * (a2 - 1) + 1) ** 2)
+    nl, nv = l[..., 2], v[..., 2]
+    lam = lambda x: 0.5 * (np.sqrt(1 + a2 * (1 - x * x) / (x * x)) - 1)  # noqa: E731  Heitz 2014 eq. 72
+    G2 = 1 / (1 + lam(nv) + lam(nl))
+    voh = (v * h).sum(-1)
+    F = specular * (f0 + (1 - f0) * (1 - voh) ** 5)
+    f = F * D * G2 / (4 * nv * nl) * nl
+    return 2.0 * f.sum(-1) * (1.0 / grid) * (np.pi / grid)
+
+
+@pytest.mark.parametrize("kind", ["metal", "dielectric"])
+def test_ggx_plane_under_a_uniform_sky_matches_the_quadrature_twin(tmp_path, kind):
+    b = Builder()
+    if kind == "metal":
+        m = b.add_material("chrome", base_color=(1.0, 1.0, 1.0), metallic=1.0, roughness=0.5)
+    else:
+        m = b.add_material("plastic", base_color=(0.5, 0.5, 0.5), metallic=0.0, roughness=0.5, specular=1.0)
+    p, f, nrm = quad_grid([-100, 0, -100], [0, 0, 200], [200, 0, 0])  # (+Z) x (+X) = +Y
+    b.add_mesh("plane", p, f, normals=nrm, material=m)
+    path = b.write(tmp_path / "plane.gltf")
+    n = 8
+    env = ingest.load("procedural:uniform:value=1,size=16")
+    arrays, meta, _ = build(path, env, size=n, samples=256, points=[[0.0, 1.0, 0.0]])
+    cap = arrays["capture.0"][3, ..., 0].astype(np.float64)  # the -Y face: it sees the plane only
+    err = arrays["error.0"][3, ..., 0].astype(np.float64)
+    d = unit_dirs(n).reshape(6, n, n, 3)[3]
+    nov = -d[..., 1].reshape(-1)
+    if kind == "metal":
+        ref = ggx_outgoing(nov, 0.25, 1.0)  # F0 = base = 1: F = 1, the GGX directional albedo
+    else:
+        ref = 0.5 + ggx_outgoing(nov, 0.25, 0.04)  # rho / pi x (E = pi) + the dielectric lobe
+    ref = ref.reshape(n, n)
+    # the quadrature is good to ~1e-4 (400 x 800 cells); the estimator's stated error bounds the rest
+    assert np.all(np.abs(cap - ref) <= 4 * err + 2e-3), (cap - ref, err)
+    assert np.sqrt(np.mean((cap / ref - 1) ** 2)) < 0.01
+    assert np.all(arrays["capture.0"][2] == pytest.approx(1.0))  # +Y escapes to the uniform sky
+
+
+# --------------------------------------------------------------------------- open space
+@pytest.fixture(scope="module")
+def pebble(tmp_path_factory):
+    """A 10 cm square 5 m below the probe: the only geometry (it covers 4e-4 sr)."""
+    b = Builder()
+    m = b.add_material("grey", base_color=(0.5, 0.5, 0.5), roughness=1.0)
+    p, f, n = quad_grid([-0.05, -5, -0.05], [0, 0, 0.1], [0.1, 0, 0])
+    b.add_mesh("pebble", p, f, normals=n, material=m)
+    return b.write(tmp_path_factory.mktemp("pebble") / "pebble.gltf")
+
+
+@pytest.mark.parametrize("spec,tol", [
+    # a smooth sky: every level within 1 % (measured 0.29, 0.46, 0.11, 0.06, 0.05 %)
+    ("procedural:sky:sun=0,size=128", [0.01] * 5),
+    # with a sun smaller than a texel the mirror levels differ by the filter that put the sun in
+    # the cube (the capture: the environment resampled to the capture's cube; the chain: to its
+    # working source at twice the size, then resampled): measured 30.5, 2.7, 0.45, 0.18, 0.16 %
+    ("procedural:sky:size=128", [0.4, 0.04, 0.01, 0.01, 0.01]),
+])
+def test_a_probe_in_open_space_equals_the_environments_own_chain(pebble, spec, tol):
+    env = ingest.load(spec)
+    n = 16
+    arrays, meta, _ = build(pebble, env, size=n, samples=8, points=[[0.0, 0.0, 0.0]])
+    assert meta["captured"][0]["hits"] == 0  # the pebble is smaller than a texel: no ray meets it
+    ref = sp.prefilter(env, n, layout="cube", lobe="ggx", quality="production")
+    assert len(ref.levels) == len(tol)
+    for i, lev in enumerate(ref.levels):
+        e = sp.relative_rmse(arrays[f"level{i}"][0], lev.data, lev.solid_angles())
+        assert e < tol[i], (i, e)
+
+
+def test_a_sub_texel_sun_keeps_its_energy_in_the_capture(pebble):
+    env = ingest.load("procedural:sky:size=128")
+    cap = build(pebble, env, size=8, points=[[0.0, 0.0, 0.0]])[0]["capture.0"].astype(np.float64)
+    om = texel_solid_angle(8, 8)
+    lat = env.data[0].astype(np.float64)
+    mean = (np.einsum("fhw,fhwc->c", om, cap) / om.sum())
+    np.testing.assert_allclose(mean, env.mean_radiance(), rtol=2e-3)  # the resample's own accuracy
+    assert lat.max() > 100 * lat.mean()  # the sun is there, and far brighter than the sky
+
+
+# --------------------------------------------------------------------------- placement, hard cases
+def test_two_rooms_get_one_probe_each_with_the_rooms_bounds_as_proxy(tmp_path):
+    path = generate.two_rooms().write(tmp_path / "rooms.glb")
+    sc = gltf.read(path)
+    from bake.scene.rays import Tracer
+
+    V, F, _ = sc.triangles()
+    probes = Pl.place(sc, Tracer(V, F), check_dirs=C.texel_centres(4).reshape(-1, 3))
+    assert len(probes) == 2, [p.describe() for p in probes]
+    half = 0.5 / generate.DEFAULT_DENSITY
+    xs = sorted(float(p.position[0]) for p in probes)
+    assert -3 < xs[0] < -half and half < xs[1] < 3  # one in room A (its roof opening does not matter), one in B
+    b = [p for p in probes if p.position[0] > 0][0]
+    np.testing.assert_allclose(b.proxy["min"], [half, 0, -1.5], atol=1e-5)
+    np.testing.assert_allclose(b.proxy["max"], [3, 2.5, 1.5], atol=1e-5)
+    assert b.enclosed and b.influence["blend_distance"] == pytest.approx(0.1 * 2.5, rel=1e-5)
+
+
+def test_a_closed_room_gets_its_probe_at_the_centre(closed_box):
+    _, meta, _ = build(closed_box, size=4)
+    (pr,) = meta["probes"]
+    np.testing.assert_allclose(pr["position"], [0, 1, 0], atol=1e-12)
+    assert pr["source"].startswith("region") and pr["enclosed"]
+
+
+def test_a_probe_inside_a_wall_is_an_error_naming_it(tmp_path):
+    b = Builder()
+    m = b.add_material("stone", roughness=0.2, metallic=1.0)
+    p, f, n = box_faces([-1, 0, -1], [1, 1, 1])  # a solid block (faces outward)
+    b.add_mesh("block", p, f, normals=n, material=m)
+    path = b.write(tmp_path / "block.gltf")
+    with pytest.raises(InputError, match=r"reflection probe 'probe0' at \[0.0, 0.5, 0.0\] is inside geometry: "
+                                         r"96 of its 96 hitting rays \(100 %\) meet back faces"):
+        build(path, size=4, points=[[0.0, 0.5, 0.0]])
+
+
+def test_a_probe_exactly_on_a_surface_is_moved_off_it_and_sees_the_floor_lit(closed_box):
+    n = 8
+    arrays, meta, _ = build(closed_box, size=n, samples=256, points=[[0.25, 0.0, 0.25]])
+    (pr,) = meta["probes"]
+    assert pr["notes"] and pr["notes"][0].startswith("on a surface: moved")
+    assert 0 < pr["position"][1] < 1e-4 and pr["position"][0] == 0.25
+    assert meta["captured"][0]["back_faces"] == 0 and meta["captured"][0]["escaped"] == 0
+    cap = arrays["capture.0"][..., 0].astype(np.float64)
+    ref = box_twin(np.asarray(pr["position"]), unit_dirs(n)).reshape(6, n, n)
+    # the -Y face looks at the floor from 15 um above: its radiance, not a self-hit's black
+    np.testing.assert_allclose(cap[3], ref[3], rtol=0.05)
+
+
+def test_a_scene_with_no_enclosed_volume_gets_one_probe_at_its_centre(tmp_path):
+    path = generate.plane(size=2.0).write(tmp_path / "plane.glb")
+    _, meta, _ = build(path, size=4)
+    (pr,) = meta["probes"]
+    assert pr["source"] == "scene bounds centre" and not pr["enclosed"]
+    assert any("no enclosed volume" in t for t in pr["notes"]) and any("on a surface" in t for t in pr["notes"])
+    np.testing.assert_allclose(pr["proxy"]["min"][::2], [-1, -1], atol=1e-6)
+    np.testing.assert_allclose(pr["proxy"]["max"][::2], [1, 1], atol=1e-6)
+
+
+def test_scene_extras_and_probe_nodes_place_probes(tmp_path):
+    b = Builder()
+    m = b.add_material("grey", roughness=1.0)
+    p, f, n = box_faces([-2, 0, -2], [2, 3, 2], inward=True)
+    b.add_mesh("room", p, f, normals=n, material=m)
+    b.add_node("desk_probe", translation=[0.5, 1.0, -0.5], extras={"reflection_probe": {"name": "desk"}})
+    path = b.write(tmp_path / "room.gltf")
+    _, meta, _ = build(path, size=4)
+    assert [(p["name"], p["source"], p["position"]) for p in meta["probes"]] == [("desk", "node desk",
+                                                                                 [0.5, 1.0, -0.5])]
+    side = tmp_path / "room.bake.toml"
+    side.write_text('[scene]\nreflection_probes = [{name = "corner", position = [1.5, 2.5, 1.5]}]\n')
+    _, meta, _ = build(path, size=4)
+    assert [(p["name"], p["source"]) for p in meta["probes"]] == [("corner", "scene extras")]
+    _, meta, _ = build(path, size=4, points=[[0, 1, 0]], proxy="sphere", blend_distance=0.25)
+    (pr,) = meta["probes"]
+    assert pr["proxy"] == {"shape": "sphere", "center": [0.0, 1.0, 0.0], "radius": pytest.approx(11 / 6, abs=1e-5)}  # mean of 2, 2, 2, 1, 2, 2
+    assert pr["influence"]["blend_distance"] == 0.25
+
+
+# --------------------------------------------------------------------------- planner, determinism
+def test_planner_wants_probes_only_for_specular_materials(tmp_path):
+    b = Builder()
+    rough = b.add_material("plaster", roughness=0.9, metallic=0.0)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True)
+    b.add_mesh("room", p, f, normals=n, material=rough)
+    sc = gltf.read(b.write(tmp_path / "a.gltf"))
+    needed, reason, settings = P.plan_scene(sc, {"gltf": "a.gltf"}, "sky", True)
+    assert not needed and settings is None and f"roughness < {ROUGHNESS_MAX:g}" in reason
+    glossy = b.add_material("lacquer", roughness=0.3, metallic=0.0, specular=1.0)
+    dull = b.add_material("unlit", roughness=0.1, metallic=0.0, specular=0.0)  # specular off: not specular
+    p, f, n = quad_grid([-0.5, 0.5, -0.5], [0, 0, 1], [1, 0, 0])
+    b.add_mesh("table", p, f, normals=n, material=glossy)
+    b.add_mesh("sheet", p + [0, 0.2, 0], f, normals=n, material=dull)
+    sc = gltf.read(b.write(tmp_path / "b.gltf"))
+    assert specular_materials(sc) == ["lacquer"]
+    needed, reason, settings = P.plan_scene(sc, {"gltf": "b.gltf", "reflection_probes": {"size": 32}}, "sky", False)
+    assert needed and "lacquer" in reason and "plaster" not in reason and "unlit" not in reason
+    assert settings == {"type": "reflection_probes", "source": "sky", "scene": "b.gltf", "size": 32,
+                        "output": "reflection_probes.ktx2", "environment": False}
+    assert P.plan_scene(None, {}, "sky", True)[0] is False
+
+
+def test_bit_identical_whatever_the_thread_count(closed_box, monkeypatch):
+    out = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("BAKE_THREADS", threads)
+        arrays, meta, _ = build(closed_box, size=8, samples=16, supersample=2, bounces=1)
+        out.append(arrays)
+    assert sorted(out[0]) == sorted(out[1])
+    for k in out[0]:
+        assert out[0][k].tobytes() == out[1][k].tobytes(), k
+
+
+def test_a_bounce_brightens_the_walls_by_the_interreflection(closed_box):
+    a = build(closed_box, size=8, samples=128, points=[[0.0, 1.0, 0.0]])[0]["capture.0"][3, ..., 0]
+    b = build(closed_box, size=8, samples=128, points=[[0.0, 1.0, 0.0]], bounces=1)[0]["capture.0"][3, ..., 0]
+    # the floor's extra irradiance from one bounce off the walls (albedo 0.5): positive, below the direct's
+    gain = float(b.mean() / a.mean())
+    assert 1.05 < gain < 1.5, gain

@@ -73,8 +73,8 @@ class NodeFailed(Exception):
 # ---------------------------------------------------------------------------- options
 def parse_cluster(text):
     """`local` or `local:N` -> N (None: one worker per core)."""
-    name, _, count = str(text).partition(":")
-    if name == "local" and not count:
+    name, colon, count = str(text).partition(":")
+    if name == "local" and not colon:
         return None
     if name == "local" and count.isdigit() and int(count) >= 1:
         return int(count)
@@ -160,8 +160,12 @@ def _environment(ctx):
 def _warm():
     from bake import products, runtime
     from bake.pipeline import graph, scheduler  # noqa: F401
+    from bake.pipeline.keys import code_version
 
-    products.registry()
+    # the code versions a task compares with the client's, computed (once per process) while the
+    # client computes its own: the two read the source tree at nearly the same time
+    for kind in (*products.registry(), "source", "write", "target"):
+        code_version(kind)
     runtime.warp()
 
 

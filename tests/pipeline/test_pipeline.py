@@ -132,7 +132,7 @@ def test_plan_command_prints_reasons(tmp_path):
     doc = json.loads(out.stdout)
     got = {r["name"]: r["needed"] for r in doc["decisions"]}
     assert got == {"specular_ggx": True, "irradiance": True, "dfg": True, "specular_charlie": False, "ltc": False,
-                   "lightmap": False, "probes": False, "background": False}
+                   "lightmap": False, "probes": False, "reflection_probes": False, "background": False}
     assert all(r["reason"] for r in doc["decisions"])
 
 

@@ -53,3 +53,28 @@ def test_markdown_lists_every_profile(section):
     text = "\n".join(R.markdown(section))
     for name in section["profiles"]:
         assert f"| {name} |" in text
+
+
+def test_split_sum_error_of_a_constant_environment_is_a_half_step(section):
+    """A constant chain decodes within one half-float step, so every shaded sphere (the same DFG
+    and E on both sides) moves by at most that step (2^-9 relative at 2.0, 2^-10 at [1, 2))."""
+    for p in section["rows"][1]["profiles"][1:]:
+        assert p["split_sum"]["worst"] <= 2.0**-9, p["profile"]
+
+
+def test_split_sum_error_measures_the_decoded_chain():
+    """The split-sum comparison sees what the encoder did: encoding the chain scaled by 1.1 shows as
+    10 % on the metal spheres (their split sum is linear in the chain), less on the dielectric ones
+    (their diffuse term is the same E on both sides); the real profiles on the sky stay far below."""
+    from bake.writers import bc6h
+
+    env = ingest.load("procedural:sky:sun=50")
+    scaled = R.split_sum_errors(env, "small", lambda lv, name: bc6h.encode_levels([x * 1.1 for x in lv], name))
+    honest = R.split_sum_errors(env, "small", lambda lv, name: bc6h.encode_levels(lv, name))
+    for name in bc6h.PROFILES:
+        mean, worst = scaled[name]
+        # 0.1 from the scale, +- BC6H's own on the worst sphere (measured 0.023-0.038 here, `honest`)
+        assert abs(worst - 0.1) < 0.04 and mean < worst, (name, scaled[name])
+        assert 0 < honest[name][0] <= honest[name][1] < 0.05, (name, honest[name])
+    # a slower profile is not worse in the split sum than fast (1 %: heuristics may tie differently)
+    assert honest["basic"][0] <= honest["fast"][0] * 1.01

@@ -12,7 +12,13 @@ independent decoder), and compared with the float32 chain per level:
   rel     relative RMSE, sqrt(sum (d - r)^2 / sum r^2) (dominated by the brightest texels)
 
 with RGBA16F's own rounding as the row to beat, and the KTX2 size of the chain (raw and zstd).
-What it does not measure yet: the error BC6H adds to the split sum in `bake preview`.
+
+What it adds to the split sum: the environment's GGX chain (bake.products.specular, draft, the
+same face size) encoded per profile and decoded, shaded by `bake preview`'s split sum (its
+sphere grid, 6 roughnesses x metal / dielectric, E from the same SH L2) against the same chain
+rounded to half (what an RGBA16F file holds): per sphere, the RMS of the difference over the
+half image's mean; the table gives the mean and the worst of the 12 spheres. The DFG table and
+E are the same on both sides, so this is BC6H's own share of a shaded pixel's error.
 """
 
 import time
@@ -59,6 +65,44 @@ def errors(decoded, levels):
     return per, {"stops": round(bc6h.stops_error(alld, allr), 6), "rel": float(f"{bc6h.relative_rmse(alld, allr):.4g}")}
 
 
+SPHERE_PX = {"small": 24, "full": 64}  # pixels per sphere of the split-sum grid
+
+
+def split_sum_errors(env, size, encoded):
+    """{profile: (mean, worst)} over the preview grid's spheres of the split sum from the decoded
+    chain against the half chain (module docstring); `encoded(levels, profile)` -> blocks."""
+    import dataclasses
+
+    from bake.analysis import preview
+    from bake.products import dfg, irradiance as irr, specular
+    from bake.writers import bc6h
+
+    chain = specular.prefilter(env, FACE[size], quality="draft")
+    table, _ = dfg.build(size=32, kind="single")
+    cols, px = 6, SPHERE_PX[size]
+    n, mask, col, row = preview.sphere_grid(px, cols)
+    L = irr.sh_project(env, 2)
+    E = irr.sh_basis(n[mask], 2) @ irr.sh_irradiance(L, 2)
+
+    def shaded(levels):
+        c = dataclasses.replace(chain, levels=[dataclasses.replace(lv, data=d) for lv, d in zip(chain.levels, levels)])
+        return preview.split_sum(c, table, E, px, cols)
+
+    data = [np.asarray(lv.data[..., :3], np.float32) for lv in chain.levels]
+    ref = shaded([d.astype(np.float16).astype(np.float32) for d in data])
+    out = {}
+    for name in bc6h.PROFILES:
+        blocks = encoded(data, name)
+        img = shaded([decode_level(b, d) for b, d in zip(blocks, data)])
+        rel = []
+        for i in range(2):
+            for j in range(cols):
+                m = mask & (row == i) & (col == j)
+                rel.append(float(np.sqrt(np.mean((img[m] - ref[m]) ** 2)) / max(ref[m].mean(), 1e-12)))
+        out[name] = (float(f"{np.mean(rel):.4g}"), float(f"{np.max(rel):.4g}"))
+    return out
+
+
 def measure(envs, labels, size):
     """{"available", "profiles": [...], "rows": [per env: sizes and per-profile figures]}."""
     from bake.resample import resample
@@ -86,6 +130,9 @@ def measure(envs, labels, size):
             per, whole = errors([decode_level(b, lv) for b, lv in zip(blocks, levels)], levels)
             out.append({"profile": name, "ispc": bc6h.PROFILES[name], "seconds": round(best, 4), "levels": per,
                         "chain": whole})
+        split = split_sum_errors(env, size, lambda lv, name: bc6h.encode_levels(lv, name, threads=thread_count()))
+        for p in out[1:]:
+            p["split_sum"] = {"mean": split[p["profile"]][0], "worst": split[p["profile"]][1]}
         rows.append({"env": label, "face": FACE[size], "levels": len(levels), "ktx2_bytes": sizes, "profiles": out})
     return {"available": True, "profiles": list(bc6h.PROFILES), "default": bc6h.DEFAULT_PROFILE, "rows": rows}
 
@@ -102,12 +149,15 @@ def markdown(section):
         raw = row["ktx2_bytes"]["rgba16f"]
         out += [f"BC6H on {row['env']} ({row['face']} cube, {row['levels']} levels, box-averaged): KTX2 bytes "
                 + ", ".join(f"{k} {v} ({v / raw:.3f})" for k, v in row["ktx2_bytes"].items()), "",
-                "| profile | encode s | chain stops | chain rel | level 0 stops | worst level stops | worst texel stops |",
-                "|---|---:|---:|---:|---:|---:|---:|"]
+                "| profile | encode s | chain stops | chain rel | level 0 stops | worst level stops | worst texel stops "
+                "| split sum rel, mean / worst sphere |",
+                "|---|---:|---:|---:|---:|---:|---:|---:|"]
         for p in row["profiles"]:
             worst = max(lv["stops"] for lv in p["levels"])
+            ss = p.get("split_sum")
             out.append(f"| {p['profile']} | {'-' if p['seconds'] is None else p['seconds']} | {p['chain']['stops']:.5f} | "
                        f"{p['chain']['rel']:.3g} | {p['levels'][0]['stops']:.5f} | {worst:.5f} | "
-                       f"{max(lv['max'] for lv in p['levels']):.4f} |")
+                       f"{max(lv['max'] for lv in p['levels']):.4f} | "
+                       + (f"{ss['mean']:.3g} / {ss['worst']:.3g} |" if ss else "- |"))
         out.append("")
     return out

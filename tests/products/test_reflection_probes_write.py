@@ -187,3 +187,26 @@ def test_the_shared_validators_read_the_cube_array_and_the_gltf_copy(room, tmp_p
         assert "PASS" in r.stdout
         if kind == "ktx2":
             assert "layers=3 faces=6" in r.stdout
+
+
+def test_values_above_half_float_fail_unless_clamped_or_stored_as_float(tmp_path, capsys):
+    b = Builder()
+    m = b.add_material("mirror", metallic=1.0, roughness=0.05)
+    sun = b.add_material("sun", base_color=(0.0,) * 3, specular=0.0, emissive=(1.0, 1.0, 1.0), emissive_strength=1.0e5)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True, skip=("+y",))
+    b.add_mesh("walls", p, f, normals=n, material=m)
+    p, f, n = quad_grid([-1, 2, -1], [2, 0, 0], [0, 0, 2])
+    b.add_mesh("ceiling", p, f, normals=n, material=sun)
+    scene = str(b.write(tmp_path / "hot.gltf"))
+    out = tmp_path / "o"
+    out.mkdir()
+    argv = ["reflection-probes", scene, str(out / "p.ktx2"), *FAST, "--point", "0,1,0"]
+    code, _, err = run(argv, capsys)
+    assert code == 1 and "65504" in err and err.startswith("error: ") and list(out.iterdir()) == []
+    code, _, err = run([*argv, "--format", "rgba32f"], capsys)
+    assert code == 0, err
+
+    data = (out / "p.ktx2").read_bytes()
+    assert struct.unpack_from("<I", data, 12)[0] == 109  # VK_FORMAT_R32G32B32A32_SFLOAT
+    code, _, err = run([*argv, "--overrange", "clamp"], capsys)
+    assert code == 0 and "clamp" in err.lower(), err

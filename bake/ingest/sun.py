@@ -11,9 +11,10 @@ What is found
     2. Candidates, brightest first: the brightest texel not yet visited with Y >= SEED_CONTRAST B.
     3. Its region: the texels connected to it (8-neighbours, across the lat-long seam and around
        each pole: every texel of the top row touches every other at the pole) with Y >= T, T from
-       SEED_CONTRAST B doubling until the region fits the compact cap (centroid c, rho_max = the
-       largest angle from c to a region texel centre, rho_max + margin <= MAX_RADIUS_DEG);
-       never fitting: "larger than the compact limit".
+       SEED_CONTRAST B doubling, then halving its gap to the peak (T_k = min(T_0 2^k, peak - (peak -
+       T_0) / 2^k)), until the region fits the compact cap (centroid c, rho_max = the largest angle
+       from c to a region texel centre, rho_max + margin <= MAX_RADIUS_DEG); never fitting:
+       "larger than the compact limit".
     4. Contrast: the region's Omega-weighted mean Y over the median Y of the ring of texels between
        rho_hole and 2 rho_hole + margin from c must reach MIN_CONTRAST; else "soft" (a large glow
        whose brightest compact core is not far above what surrounds it).
@@ -66,6 +67,7 @@ MAX_RADIUS_DEG = 5.0  # compact: the region and its margin fit a cap of this ang
 MIN_FRACTION = 0.02  # a source holds at least this share of the environment's luminous power
 MAX_SOURCES = 4  # lights extracted at most
 MAX_CANDIDATES = 12  # candidates examined at most (extracted or refused)
+MAX_STEPS = 40  # thresholds tried per candidate (the gap to the peak halves 2^-40 at the last)
 MARGIN_TEXELS = 1.5  # hole = region + this many texel heights (pi / H): the partly covered edge texels
 BLOCK = 8  # texels per side of the blocks of the sky level's median
 FILL_NODES = 97  # gnomonic fill grid: at most this many nodes across (about one per texel below it)
@@ -387,9 +389,11 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
         wdirs = latlong_dirs(rows[:, None], cols[None, :], h, w)
         wom = np.broadcast_to(om_rows[rows][:, None], wY.shape)
         ir, ic = int(np.searchsorted(rows, pr)), int(np.nonzero(cols == pc)[0][0])
-        T = seed
-        region, why, first_size = None, None, None
-        while T <= peak:
+        region, first_size = None, None
+        for step in range(MAX_STEPS):
+            # doubling from the seed while far below the peak, then halving the gap to the peak: a
+            # sun keeps its glow above the lowest threshold that fits, a wide glow shrinks to its core
+            T = min(seed * 2.0 ** step, peak - (peak - seed) / 2.0 ** step)
             lab = label_sphere(wY >= T, full, full and rows[0] == 0, full and rows[-1] == h - 1)
             reg = lab == lab[ir, ic]
             pw = (wY * wom)[reg]
@@ -401,13 +405,12 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             if rho + margin <= rmax:
                 region = (reg, cen, rho)
                 break
-            T *= 2.0
+        omega0, rho0 = first_size
+        large = (f"larger than the compact limit: the region above {seed:.4g} ({seed_contrast:g} x the sky level) "
+                 f"spans {math.degrees(rho0):.2f} degrees from its centre ({omega0:.4g} sr; the limit is "
+                 f"{max_radius_deg:g} degrees)")
         if region is None:
-            omega, rho = first_size
-            why = (f"larger than the compact limit: the region above {seed:.4g} ({seed_contrast:g} x the sky "
-                   f"level) spans {math.degrees(rho):.2f} degrees from its centre ({omega:.4g} sr) and no "
-                   f"brighter core fits {max_radius_deg:g} degrees")
-            refused.append({"direction": cdir, "reason": why})
+            refused.append({"direction": cdir, "reason": large + " and no brighter core fits it"})
             visit[np.ix_(rows, cols)] = np.where(wY >= seed, -1.0, visit[np.ix_(rows, cols)])
             continue
         reg, cen, rho = region
@@ -419,10 +422,11 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
         core = float((wY * wom)[reg].sum() / wom[reg].sum())
         contrast = core / ring_med if ring_med > 0.0 else math.inf
         if contrast < min_contrast:
-            why = (f"soft: its brightest compact part ({math.degrees(rho):.2f} degrees) is only {contrast:.3g} x "
-                   f"the sky around it (expected at least {min_contrast:g} x)")
+            soft = (f"soft: its brightest compact part ({math.degrees(rho):.2f} degrees) is only {contrast:.3g} x "
+                    f"the sky around it (expected at least {min_contrast:g} x)")
+            why = f"{large}, and {soft}" if rho0 + margin > rmax else soft
             refused.append({"direction": cen, "reason": why})
-            visit[np.ix_(rows, cols)] = np.where(hole | reg, -1.0, visit[np.ix_(rows, cols)])
+            visit[np.ix_(rows, cols)] = np.where(hole | reg | (wY >= seed), -1.0, visit[np.ix_(rows, cols)])
             continue
         hr, hc = np.nonzero(hole)
         gr, gc = rows[hr], cols[hc]

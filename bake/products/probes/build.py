@@ -16,8 +16,9 @@ Stages (timed in meta["seconds"]):
 
 Errors (the product's error estimate): the standard error of each probe's irradiance at its
 octahedral texel directions, relative to that irradiance (luminance), over valid probes and texels
-with E > 0: mean, p95, max; and the same for the SH irradiance E(n) = sum A_l L_lm Y_lm(n) at the
-six axis normals.
+with E > 0: mean, p95, max; and for the SH irradiance E(n) = sum A_l L_lm Y_lm(n) at the six axis
+normals, relative to the probe's mean E over them (a normal facing away from all light has E ~ 0:
+relative to itself its error would say nothing).
 """
 
 import math
@@ -183,11 +184,13 @@ def bake(s, env, reporter=None):
 
     coef = (sh_basis(AXES, 2) * SH_A)  # (6, 9)
     shVar = np.einsum("ai,pic->pac", coef * coef, traced.sh_error[valid] ** 2)
-    shL = shE @ y
+    shL = (shE @ y).mean(axis=1, keepdims=True)  # the probe's mean irradiance over the six axes
     shLe = np.sqrt(shVar @ (y * y))
-    spos = shL > 0
-    error = {"metric": "standard error of each probe's irradiance relative to it (luminance), over valid probes: "
-                       "octahedral texels with E > 0, and the SH L2 irradiance at the six axis normals",
+    spos = np.broadcast_to(shL > 0, shLe.shape)
+    shL = np.broadcast_to(shL, shLe.shape)
+    error = {"metric": "standard error of each probe's irradiance (luminance), over valid probes: octahedral texels "
+                       "relative to their E (E > 0); the SH L2 irradiance at the six axis normals relative to the "
+                       "probe's mean over them",
              "values": {"octahedral": _stats(Ee[pos] / E[pos]), "sh_l2": _stats(shLe[spos] / shL[spos])}}
     counts = {leaks.STATES[k]: int((state == k).sum()) for k in leaks.STATES}
     meta = {"product": "probes", "scene": str(scene.path),

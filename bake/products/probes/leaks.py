@@ -7,10 +7,10 @@ validity    a probe is invalid when more than `backface_threshold` of its sphere
 relocation  (Majercik et al. 2019 and its follow-up, Majercik, Marrs, Spjut & McGuire 2021,
             "Scaling Probe-Based Real-Time Dynamic Global Illumination for Production", JCGT
             10(2), sec. 4.1: probe relocation). Per iteration, from the geometry of the probe's
-            sphere rays: an invalid probe moves through its nearest back face, to that hit plus
-            `min_distance` (out of the wall on the side the back face looks at); a valid probe
-            whose nearest front face is nearer than `min_distance` (a probe on or at a surface)
-            moves away from it to that distance. The total offset stays within +-max_offset per
+            sphere rays: an invalid probe moves through its nearest back face, to that hit and
+            then `min_distance` along the face's normal (out of the wall on the side the back face
+            looks at); a valid probe nearer than `min_distance` to the plane of its nearest front
+            face (a probe on or at a surface) moves out along that face's normal to that distance. The total offset stays within +-max_offset per
             axis (0.45 spacing by default: a probe stays inside its own cell, so the grid order and
             trilinear interpolation still hold). Iterates until nothing moves or `iterations`.
             The offsets are stored: a shader's visibility test measures from the moved position.
@@ -42,9 +42,13 @@ def relocate(geometry, positions, keys, *, threshold, min_distance, max_offset, 
         invalid = g.backface > threshold
         move = np.zeros_like(P)
         through = invalid & np.isfinite(g.back_t)
-        move[through] = g.back_dir[through] * (g.back_t[through] + min_distance)[:, None]
-        near = ~invalid & (g.front_t < min_distance)
-        move[near] = -g.front_dir[near] * (min_distance - g.front_t[near])[:, None]
+        # to the back face's hit point, then min_distance out along its normal (its front side)
+        move[through] = (g.back_dir[through] * g.back_t[through, None] + g.back_ng[through] * min_distance)
+        # the distance to the nearest front face's plane, h = t |d . n_g|; out along n_g to min_distance
+        hit = np.isfinite(g.front_t)
+        h = np.where(hit, np.where(hit, g.front_t, 0.0) * np.abs(np.sum(g.front_dir * g.front_ng, axis=1)), np.inf)
+        near = ~invalid & hit & (h < min_distance)
+        move[near] = g.front_ng[near] * (min_distance - h[near])[:, None]
         new = np.clip(off + move, -max_offset, max_offset)
         if np.array_equal(new, off):
             break

@@ -78,7 +78,8 @@ class Traced:
     """Per probe (N rows): sh (N, 9, 3) radiance projections and their standard errors,
     irradiance (N, n, n, 3) E at the octahedral texel directions and errors, moments (N, m, m, 2)
     mean / mean-squared distance, backface (N,) share of back-face hits, nearest front / back
-    hit distance (N,) (inf: none) and direction (N, 3), and the rays traced (by kind)."""
+    hit distance (N,) (inf: none), direction and the hit face's unit normal (N, 3), and the rays
+    traced (by kind)."""
 
     sh: np.ndarray
     sh_error: np.ndarray
@@ -90,6 +91,8 @@ class Traced:
     front_dir: np.ndarray
     back_t: np.ndarray
     back_dir: np.ndarray
+    front_ng: np.ndarray
+    back_ng: np.ndarray
     rays: dict
 
 
@@ -200,6 +203,7 @@ class Gatherer:
         back = np.zeros(n)
         front_t, back_t = np.full(n, np.inf), np.full(n, np.inf)
         front_dir, back_dir = np.zeros((n, 3)), np.zeros((n, 3))
+        front_ng, back_ng = np.zeros((n, 3)), np.zeros((n, 3))
         probe_rays = 0
         p_s = 1.0 / FOUR_PI
         for lo, hi in _blocks(R):
@@ -215,15 +219,18 @@ class Gatherer:
             front = (prim >= 0) & np.asarray(hits.front, bool).reshape(n, C)
             isback = (prim >= 0) & ~front
             back += isback.sum(axis=1)
+            ng = np.asarray(hits.ng, np.float64).reshape(n, C, 3)
             for c in range(C):  # nearest hits, in sample order (the first of equal distances wins)
                 tf = np.where(front[:, c], t[:, c], np.inf)
                 better = tf < front_t
                 front_t = np.where(better, tf, front_t)
                 front_dir = np.where(better[:, None], w[:, c], front_dir)
+                front_ng = np.where(better[:, None], ng[:, c], front_ng)
                 tb = np.where(isback[:, c], t[:, c], np.inf)
                 better = tb < back_t
                 back_t = np.where(better, tb, back_t)
                 back_dir = np.where(better[:, None], w[:, c], back_dir)
+                back_ng = np.where(better[:, None], ng[:, c], back_ng)
             if self.geometry_only:
                 continue
             f = np.zeros((n, C, 3))
@@ -247,7 +254,8 @@ class Gatherer:
         if not self.geometry_only and R:
             self._add(mean, var, S1, S2, R)
         return {"backface": back / max(R, 1),
-                "front_t": front_t, "front_dir": front_dir, "back_t": back_t, "back_dir": back_dir,
+                "front_t": front_t, "front_dir": front_dir, "front_ng": front_ng, "back_t": back_t,
+                "back_dir": back_dir, "back_ng": back_ng,
                 "probe_rays": probe_rays}
 
     def _moments(self, ctx, P, keys):

@@ -358,3 +358,22 @@ def test_a_bounce_brightens_the_walls_by_the_interreflection(closed_box):
     # the floor's extra irradiance from one bounce off the walls (albedo 0.5): positive, below the direct's
     gain = float(b.mean() / a.mean())
     assert 1.05 < gain < 1.5, gain
+
+
+# --------------------------------------------------------------------------- the report's sweep
+def test_report_sweep_exact_capture_is_the_contour_integral_twin_and_records_error_and_time(monkeypatch):
+    from bake.analysis.report import reflection_probes as R
+
+    n = 8
+    # the report's exact capture (the lightmap report's horizon-clipped form factor) against this
+    # file's twin (Lambert's contour integral) at the texel centres: two derivations, one answer
+    np.testing.assert_allclose(R.exact_capture(n, 1), box_twin(np.array(R.CENTRE), unit_dirs(n)).reshape(6, n, n),
+                               rtol=1e-6)
+    monkeypatch.setattr(R, "SAMPLES", {"small": (16, 64)})
+    monkeypatch.setattr(R, "SUPERSAMPLE", (1,))
+    monkeypatch.setattr(R, "SIZE", 8)
+    ((rec, figs),) = R.measure([], [], "small", False, lambda m: None)
+    assert rec["product"] == "reflection_probes" and figs == {}
+    e16, e64 = (s["error"] for s in rec["settings"])
+    assert e64["value"] < e16["value"] and all(s["seconds"] > 0 for s in rec["settings"])
+    assert 0.2 < e16["measured_over_estimate"] <= 1.2  # the stated error is of the right size (Sobol: below 1)

@@ -88,6 +88,7 @@ class ReflectionProbes(BaseProduct):
     reads_source = True
     output_schema = {"type": "string", "pattern": "\\.ktx2$"}
     scene_product = True
+    report = "bake.analysis.report.reflection_probes"
 
     @dataclass
     class Settings:

@@ -339,6 +339,14 @@ def test_planner_wants_probes_only_for_specular_materials(tmp_path):
     assert settings == {"type": "reflection_probes", "source": "sky", "scene": "b.gltf", "size": 32,
                         "output": "reflection_probes.ktx2", "environment": False}
     assert P.plan_scene(None, {}, "sky", True)[0] is False
+    # a moving glossy object reads the probes too (only static meshes are captured)
+    b2 = Builder()
+    b2.add_mesh("room", *box_faces([-1, 0, -1], [1, 2, 1], inward=True)[:2], material=b2.add_material("plaster"))
+    b2.add_mesh("car", p, f, normals=n, material=b2.add_material("paint", roughness=0.2, metallic=1.0),
+                flags={"static": False})
+    sc = gltf.read(b2.write(tmp_path / "c.gltf"))
+    assert [m.static for m in sc.meshes] == [True, False] and specular_materials(sc) == ["paint"]
+    assert P.plan_scene(sc, {"gltf": "c.gltf"}, "sky", True)[0] is True
 
 
 def test_bit_identical_whatever_the_thread_count(closed_box, monkeypatch):

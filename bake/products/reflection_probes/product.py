@@ -23,7 +23,8 @@ PROXIES = ("box", "sphere")
 FORMATS = ("rgba16f", "rgba32f")
 MAX_SIZE = 1024
 MAX_PROBES = 256
-# The planner's rule for "a specular material" (plan_scene): a material of a static mesh whose
+# The planner's rule for "a specular material" (plan_scene): a material of any mesh (static or
+# moving: a moving glossy object reads the probes too; only static meshes are captured) whose
 # perceptual roughness is below ROUGHNESS_MAX and whose specular lobe is not off (specularFactor
 # > 0, or metallic > 0: KHR_materials_specular scales the dielectric lobe only). Above 0.6 (alpha
 # 0.36) a GGX lobe is wider than the parallax error of a room-sized box proxy is visible through:
@@ -32,11 +33,9 @@ ROUGHNESS_MAX = 0.6
 
 
 def specular_materials(sc):
-    """{material name} of the static meshes' materials the module comment's rule calls specular."""
+    """{material name} of the meshes' materials the module comment's rule calls specular."""
     out = set()
     for m in sc.meshes:
-        if not m.static:
-            continue
         mat = sc.material(m.material)
         if mat.roughness < ROUGHNESS_MAX and (mat.specular > 0 or mat.metallic > 0):
             out.add(mat.name)
@@ -132,12 +131,12 @@ class ReflectionProbes(BaseProduct):
 
     # ------------------------------------------------------------------ planning
     def plan_scene(self, sc, scene, src, env_light):
-        """Needed when a static mesh has a specular material (ROUGHNESS_MAX, specular / metallic)."""
+        """Needed when a mesh has a specular material (ROUGHNESS_MAX, specular / metallic)."""
         if sc is None:
             return False, "no scene file (scene.gltf): no geometry to capture", None
         mats = specular_materials(sc)
         if not mats:
-            return False, (f"no static mesh of {scene['gltf']} has a specular material (roughness < {ROUGHNESS_MAX:g} "
+            return False, (f"no mesh of {scene['gltf']} has a specular material (roughness < {ROUGHNESS_MAX:g} "
                            "and specular > 0 or metallic > 0): nothing shows a local reflection"), None
         from bake.scene.model import lit_by
 

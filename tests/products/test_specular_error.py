@@ -186,6 +186,38 @@ def test_max_error_reaches_the_target_at_less_cost():
     assert any(t > lo for t, lo in zip(tight.samples, loose.samples))
 
 
+def test_preset_bound_keeps_a_chain_inside_it_unchanged():
+    """The preset's bound (QUALITY_BOUND) is a guard: a chain whose every level is inside it is the
+    very chain the preset's counts give (the same bytes as --samples at the preset's count, which
+    has no bound)."""
+    src = sky_sun(64, sun=1.0e4)
+    for q in ("draft", "production"):
+        chain = S.prefilter(src, 32, quality=q)
+        assert max(chain.error) <= S.QUALITY_BOUND[q], (q, chain.error)
+        plain = S.prefilter(src, 32, samples=S.QUALITY[q])
+        assert chain.samples == plain.samples
+        assert all(np.array_equal(a, b) for a, b in zip(chain.arrays(), plain.arrays())), q
+
+
+def test_preset_bound_reruns_only_the_levels_over_it(monkeypatch):
+    """A level whose estimate is over the preset's bound is re-run with more samples until it is
+    under it (or at the cap); a level already under it keeps its count and its texels."""
+    src = sky_sun(64, sun=1.0e4)
+    plain = S.prefilter(src, 32, quality="draft")
+    e = sorted(x for x in plain.error if x > 0)
+    k = len(e) // 2
+    bound = 0.5 * (e[k - 1] + e[k])  # between two levels' estimates (not on one: they are rounded)
+    monkeypatch.setitem(S.QUALITY_BOUND, "draft", bound)
+    guarded = S.prefilter(src, 32, quality="draft")
+    over = [lev for lev, e in enumerate(plain.error) if e > bound]
+    assert over
+    for lev, (e0, e1, n0, n1) in enumerate(zip(plain.error, guarded.error, plain.samples, guarded.samples)):
+        if lev in over:
+            assert n1 > n0 and (e1 <= bound or n1 >= max(S.S_MAX, S.QUALITY["draft"])), (lev, e0, e1, n0, n1)
+        else:
+            assert n1 == n0 and np.array_equal(plain.levels[lev].data, guarded.levels[lev].data), lev
+
+
 def test_unreachable_target_warns_with_the_figure(caplog):
     lamps = np.full((6, 32, 32, 3), 0.05, np.float32)
     rng = np.random.default_rng(2)

@@ -67,6 +67,14 @@ log = logging.getLogger("bake.specular")
 # Samples per texel of each preset ("reference" is the exact convolution). Measured error and
 # time of each: docs/specular.md (bench/bench_specular.py).
 QUALITY = {"draft": 24, "production": 96, "reference": None}
+# The error each preset promises per level (relative RMSE; issue #15's bounds: production <= 1 %
+# on every level, draft <= 3 %): its default --max-error, as a guard. The preset's counts run
+# first, and only a level whose estimate is over its bound is re-run with the count that reaches
+# it (the max-error step below, never above the cap), so a chain inside the bound -- every chain
+# of the comparison set, the procedural sky, the sunset and the interior panoramas -- keeps its
+# bytes and its cost; `--max-error E` replaces the bound (and its pilot may spend less); an
+# explicit --samples count has none.
+QUALITY_BOUND = {"draft": 0.03, "production": 0.01}
 # Samples per level: a function of the level's perceptual roughness r (and the preset's S), never
 # of its index, so every chain shape -- cut short by --min-size or a target's last mip, started
 # at first_mip, any mapping -- gets the same count, hence the same error, at the same roughness:
@@ -932,26 +940,29 @@ def prefilter(
     sampled = [lev for lev, p in enumerate(plan) if isinstance(p, tuple)]
     cap = max(S_MAX, base or 0)
     short = []  # (level, estimate) of the levels that miss max_error at the largest count
-    if sampled and max_error is None:
-        done = {lev: (counts[lev], *res) for lev, res in run({lev: counts[lev] for lev in sampled}).items()}
-    elif sampled:
-        # Pilot at 1/PILOT_FRACTION of the preset's count. With x = S_pilot / S the noise variance
-        # falls as x (independent replicates: Owen 2013, "Monte Carlo theory, methods and
-        # examples", ch. 17) and the blur bias as x (the footprint area ~ 1/S), so
+    # the bound the counts answer to: --max-error, else the preset's guard (QUALITY_BOUND)
+    bound = max_error if max_error is not None else (QUALITY_BOUND.get(quality) if samples is None else None)
+    done = {}
+    if sampled:
+        # With max_error: a pilot at 1/PILOT_FRACTION of the preset's count; as a guard, the
+        # preset's count itself. With x = S_pilot / S the noise variance falls as x (independent
+        # replicates: Owen 2013, "Monte Carlo theory, methods and examples", ch. 17) and the blur
+        # bias as x (the footprint area ~ 1/S), so
         #     e(S)^2 = e_noise^2 x + b^2 x^2 = E^2  =>  x = 2 E^2 / (e_noise^2 + sqrt(e_noise^4 + 4 b^2 E^2)),
         #     b^2 = e_blur^2 + floor^2
         # (the root of the quadratic, written without cancellation). A level at or under E keeps
-        # its pilot; the others are re-run from their own latest estimate, MAX_ERROR_RERUNS times
+        # its run; the others are re-run from their own latest estimate, MAX_ERROR_RERUNS times
         # at most, never above the cap.
-        done = {}
-        todo = {lev: max(S_MIN, counts[lev] // PILOT_FRACTION) for lev in sampled}
-        for attempt in range(1 + MAX_ERROR_RERUNS):
+        todo = {lev: (max(S_MIN, counts[lev] // PILOT_FRACTION) if max_error is not None else counts[lev])
+                for lev in sampled}
+        for attempt in range(1 + (MAX_ERROR_RERUNS if bound is not None else 0)):
             res = run(todo)
             nxt = {}
             for lev, (data, noise, blur, floor, spot, cut) in res.items():
                 n = todo[lev]
                 done[lev] = (n, data, noise, blur, floor, spot, cut)
-                if level_error(noise, blur, floor, cut or 0.0) <= max_error or n >= cap or attempt == MAX_ERROR_RERUNS:
+                if bound is None or level_error(noise, blur, floor, cut or 0.0) <= bound or n >= cap \
+                        or attempt == MAX_ERROR_RERUNS:
                     continue
                 # The floor goes with the blur here (falling as x): what a pilot's spot check shows
                 # beyond its two terms is mostly blur the probe underestimates at coarse lods
@@ -960,7 +971,7 @@ def prefilter(
                 # (the light cut's error does not fall with S: counted with them, it asks for more
                 # samples than needed, never fewer; at eps 1/16 it is < 0.1 % on the bench panoramas)
                 b2 = blur * blur + max(floor, cut or 0.0) ** 2
-                e2 = max_error * max_error
+                e2 = bound * bound
                 x = 2.0 * e2 / (noise * noise + np.sqrt(noise ** 4 + 4.0 * b2 * e2))
                 need = int(np.ceil(n / x * MAX_ERROR_MARGIN))
                 nxt[lev] = int(min(max(need, n + 1), cap))
@@ -976,12 +987,13 @@ def prefilter(
             parts[lev]["cut"] = round(cut, 6)
         if spot:
             parts[lev]["floor"] = round(floor, 6)
-        if max_error is not None and errors[lev] > max_error:
+        if bound is not None and errors[lev] > bound:
             short.append((lev, n, errors[lev]))
     kernel_s, kernel_cpu = time.perf_counter() - k0, _cpu_seconds() - c0
+    what = "--max-error" if max_error is not None else f"the {quality} preset's bound"
     for lev, n, e in short:
-        log.warning("specular: level %d (roughness %.4g) misses --max-error %.3g %%: estimated relative RMSE %.3g %% at "
-                    "%d samples per texel (at most %d allowed)", lev, rough[lev], 100 * max_error, 100 * e, n, cap)
+        log.warning("specular: level %d (roughness %.4g) misses %s %.3g %%: estimated relative RMSE %.3g %% at "
+                    "%d samples per texel (at most %d allowed)", lev, rough[lev], what, 100 * bound, 100 * e, n, cap)
     t4 = time.perf_counter()
     return SpecularChain(
         layout=layout,

@@ -31,7 +31,8 @@ class Specular(BaseProduct):
         max_error: float = setting(type="number", minimum=sp.MAX_ERROR_MIN, maximum=sp.MAX_ERROR_MAX,
                                    help="Target relative RMSE per level (e.g. 0.01): samples per level chosen from a pilot "
                                         "pass to reach it at least cost, at most the preset's cap; a level that cannot "
-                                        "is logged as a warning with the estimate it reached.")
+                                        "is logged as a warning with the estimate it reached. Default: the preset's "
+                                        "bound as a guard (production 0.01, draft 0.03: only a level over it is re-run).")
         min_size: int = setting(1, type="integer", minimum=1)
         mapping: str = setting("linear", choices=tuple(sp.MAPPINGS))
         first_mip: int = setting(0, type="integer", minimum=0, help="Drop the sharpest mips: bake levels first_mip.. "

@@ -13,7 +13,6 @@ written as one set.
 """
 
 import json
-import sys
 import time
 
 import click
@@ -90,9 +89,9 @@ def command(scene, out, env_spec, points, sidecar, size, supersample, samples, b
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         return
-    names = ", ".join(pr["name"] for pr in meta["probes"])
-    click.echo(f"{scene} -> {', '.join(files)} ({len(meta['probes'])} probe(s): {names}; {meta['size']}^2 x 6, "
-               f"{len(meta['chain']['sizes'])} mips) in {total:.2f} s", file=sys.stdout)
     for pr in meta["probes"]:
         for note in pr["notes"]:
             click.echo(f"note: {pr['name']}: {note}", err=True)
+    names = ", ".join(pr["name"] for pr in meta["probes"])
+    click.echo(f"{scene} -> {', '.join(files)} ({len(meta['probes'])} probe(s): {names}; {meta['size']}^2 x 6, "
+               f"{len(meta['chain']['sizes'])} mips) in {total:.2f} s")

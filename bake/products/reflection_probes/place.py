@@ -151,15 +151,14 @@ def settle(tracer, name, p, dirs, where, configured_probe=True):
     test = back_face_test(tracer, p, dirs)
     margin = ON_SURFACE_ULPS * float(offset_margin(p))
     if test.nearest <= margin:
-        q = p
-        for _ in range(4):  # each push is a few float32 ulps; repeat while a hit stays that close
-            q = offset_origin(q, test.nearest_ng)
-            test = back_face_test(tracer, q, dirs)
-            if test.nearest > margin:
-                break
-        notes.append(f"on a surface: moved {float(np.linalg.norm(q - p)):.3g} m off it along its normal "
-                     f"{[round(float(c), 4) for c in test.nearest_ng] if test.nearest <= margin else 'to its front side'}")
+        # one push: rays leaving the pushed point clear the surface (the guarantee of the offset),
+        # rays toward it meet it at its own point, which is what a probe on the surface sees
+        ng = test.nearest_ng
+        q = offset_origin(p, ng)
+        notes.append(f"on a surface: moved {float(np.linalg.norm(q - p)):.2g} m off it along its normal "
+                     f"{[round(float(c), 4) for c in ng]}")
         p = q
+        test = back_face_test(tracer, p, dirs)
     if test.inside:
         if not configured_probe:
             return None

@@ -33,6 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bake.errors import BakeError  # noqa: E402
 from bake.products import lookup  # noqa: E402
 
 DATA = Path(os.environ.get("BAKE_SHARED_DATA", ROOT.parent / "shared" / "data"))
@@ -119,14 +120,18 @@ def main():
         if path is None:
             print(f"{spec:38s} (absent, skipped)")
             continue
-        fenv = lookup.FitEnv(lookup.load_env(path), spec)
+        try:
+            fenv = lookup.FitEnv(lookup.load_env(path), spec)
+        except BakeError as exc:  # a panorama the default input policy refuses (negative pixels)
+            print(f"{spec[-38:]:38s} (skipped: {str(exc.what)[:60]})")
+            continue
         sph, noise = sphere_errors(fenv, tables, a.samples, a.sphere, dfg_table)
         f_fit, f_plain = lookup.frame_errors(fenv, tables["1tap"], ROUGHNESS, novs)
         ratio = sph["plain"][0] / sph["1tap"][0]
         mark = "fit" if spec in lookup.FIT_ENVS else "held"
         line = f"{spec[-38:]:38s} {mark:4s} {sph['plain'][0]:9.4f} " + " ".join(f"{sph[n][0]:9.4f}" for n in names)
         line += f" {ratio:6.2f} {noise:6.4f} {f_plain.mean():9.4f} {f_fit.mean():9.4f} {f_plain.mean() / f_fit.mean():6.2f}"
-        print(line)
+        print(line, flush=True)
         rows.append((spec, sph))
     print()
     print("per sphere, plain -> 1 tap (ratio plain / fitted):")

@@ -81,7 +81,7 @@ RULE_ORDER = 12  # target rule: RULE_ORDER^2 Gauss-Legendre nodes per segment (2
 T_NODES = 21  # arc nodes t_m = (m / (T - 1))^2 of the tabulated chain reads
 DR_MAX = 0.2  # |dr| <= DR_MAX (roughness units): 1.4 levels of a 128 chain either way
 DR_GRID = 11  # offsets of the grid search over [-DR_MAX, DR_MAX]
-REG = 1.0e-3  # weight of |p|^2 = s^2 (+ s2^2) + (dr / DR_MAX)^2 in J (relative error units)
+REG = 1.0e-2  # weight of |p|^2 = s^2 (+ s2^2) + (dr / DR_MAX)^2 in J (relative error units)
 # Nelder-Mead stop (the LTC fitter's rule, kernels/ltc_fit.py): the simplex's spread of J below
 # NM_TOL |J| + NM_ATOL (J ~ 0.01 .. 1 relative error: 1e-6 is far below what the table's bilinear
 # reads resolve), or NM_MAX_ITERS iterations.

@@ -128,9 +128,10 @@ class Probes(BaseProduct):
         irradiance_resolution: int = setting(6, type="integer", minimum=2, maximum=64,
                                              help="Interior side of each probe's octahedral irradiance map (default 6, "
                                                   "DDGI's; even).")
-        distance_resolution: int = setting(14, type="integer", minimum=2, maximum=64,
-                                           help="Interior side of each probe's distance-moments map (default 14, "
-                                                "DDGI's; even).")
+        distance_resolution: int = setting(30, type="integer", minimum=2, maximum=64,
+                                           help="Interior side of each probe's distance-moments map (default 30; "
+                                                "even). DDGI's 14 let 14 % of the lit room into the dark one on the "
+                                                "two-room test, 30 0.14 % (docs/probes.md).")
         distance_rays: int = setting(4, type="integer", minimum=1, maximum=1024,
                                      help="Rays per distance texel, jittered inside it (default 4).")
         backface_threshold: float = setting(0.25, type="number", minimum=0, maximum=1,
@@ -150,9 +151,9 @@ class Probes(BaseProduct):
         max_distance: float = setting(2.0, type="number", exclusive_minimum=0, maximum=1000,
                                       help="Distance a miss counts for in the distance moments, in spacings "
                                            "(default 2).")
-        normal_bias: float = setting(0.1, type="number", minimum=0, maximum=1,
+        normal_bias: float = setting(0.05, type="number", minimum=0, maximum=1,
                                      help="The shader's push of the shaded point along its normal before the "
-                                          "visibility test, in spacings (default 0.1; stored in the JSON).")
+                                          "visibility test, in spacings (default 0.05; stored in the JSON).")
         environment: bool = setting(True, type="boolean", help="The environment lights the probes (default true).")
         sampler: str = setting("sobol", choices=SAMPLERS, help="Random numbers: sobol (Owen-scrambled) or random.")
         seed: int = setting(0, type="integer", minimum=0, maximum=2**32 - 1, help="Seed of the random numbers.")

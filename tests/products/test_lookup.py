@@ -352,3 +352,20 @@ def test_cached_table_fits_once_and_refits_a_damaged_entry(tmp_path, monkeypatch
     entry.write_bytes(entry.read_bytes()[:-20])  # truncated: fails its seal, fitted again
     c = lk.cached_table(size=2)
     assert calls == [2, 2] and c.tobytes() == a.tobytes()
+
+
+def test_command_writes_what_a_config_run_writes(tmp_path, capsys):
+    """`bake lookup OUT` and a config run of the lookup product write the same table and snippets."""
+    from bake.pipeline import config as C
+    from bake.pipeline import scheduler
+
+    (tmp_path / "cli").mkdir()
+    settings = ["--size", "2", "--chain-size", "16", "--env", "procedural:sky:sun=0"]
+    code, _, err = run_bake(capsys, ["lookup", tmp_path / "cli" / "p.json", *settings])
+    assert code == 0, err
+    p = {"type": "lookup", "size": 2, "chain_size": 16, "envs": ["procedural:sky:sun=0"], "output": "p.json"}
+    cfg = C.from_dict({"bake": {"name": "lookup"}, "sources": {"sky": {"input": "procedural:sky:size=32"}}, "products": {"p": p}},
+                      tmp_path / "c.toml", output_dir=tmp_path / "cfg")
+    scheduler.run(cfg, cache=tmp_path / "products")
+    for name in ("p.json", "p.glsl", "p.hlsl"):
+        assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "cfg" / name).read_bytes(), name

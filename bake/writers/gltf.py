@@ -28,7 +28,10 @@ README and schema):
     basis with the Condon-Shortley phase that Babylon.js (the extension's reference loader,
     Maths/sphericalPolynomial SH3ylmBasisConstants) uses, order l00, l1-1, l10, l11, l2-2, l2-1,
     l20, l21, l22, directions in glTF axes (+Y up, right-handed). `radiance_sh_to_irradiance`
-    converts plain radiance coefficients.
+    converts plain radiance coefficients. The file holds them z-mirrored like the faces
+    (`gltf_sh`): Babylon.js evaluates them at (x, y, -z) of a right-handed normal
+    (pbrBlockReflection: irradianceVector.z *= -1, REFLECTIONMAP_OPPOSITEZ), measured in
+    tests/writers/test_engine_babylon.py.
   * `intensity` is always written (Babylon.js multiplies the SH by it unconditionally).
 
 RGBD (Babylon.js helperFunctions `toRGBD` / `fromRGBD`, rgbdMaxRange = 255, gamma 2.2):
@@ -52,6 +55,8 @@ from bake.writers.packing import TexelFormat, apply_range_policy, check_levels
 EXTENSION = "EXT_lights_image_based"
 RGBD_MAX = 255.0  # Babylon.js rgbdMaxRange
 RGBD_GAMMA = 2.2  # Babylon.js LinearEncodePowerApprox
+# E'(x, y, z) = E(x, y, -z): the terms odd in z (l10 = z, l2-1 = yz, l21 = xz) change sign
+SH_Z_MIRROR = np.array([1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, -1.0, 1.0])
 _RGBD = TexelFormat("rgbd-png", 3, 4, (0.0,) * 3, (RGBD_MAX,) * 3, "RGBD in 8-bit RGBA PNG")
 # Ramamoorthi & Hanrahan 2001, eq. 8: A_0 = pi, A_1 = 2 pi / 3, A_2 = pi / 4
 _A_HAT = np.array([math.pi] + [2 * math.pi / 3] * 3 + [math.pi / 4] * 5)
@@ -68,6 +73,11 @@ def radiance_sh_to_irradiance(radiance_sh, condon_shortley=True):
     if not condon_shortley:
         E = E * np.array([1, -1, 1, -1, 1, -1, 1, -1, 1])[:, None]
     return E
+
+
+def gltf_sh(irradiance_sh):
+    """(9, 3) coefficients in glTF axes -> as the file holds them (module docstring): z-mirrored."""
+    return np.asarray(irradiance_sh, dtype=np.float64) * SH_Z_MIRROR[:, None]
 
 
 def rgbd_encode(rgb):
@@ -135,7 +145,7 @@ def _light(n_levels, size, irradiance_sh, intensity, rotation, name, image_index
         "name": name,
         "rotation": [float(v) for v in q],
         "intensity": float(intensity),
-        "irradianceCoefficients": [[float(v) for v in row] for row in sh],
+        "irradianceCoefficients": [[float(v) for v in row] for row in gltf_sh(sh)],
         "specularImageSize": int(size),
         "specularImages": [[image_index(m, f) for f in range(6)] for m in range(n_levels)],
     }

@@ -10,7 +10,7 @@ import pytest
 
 from bake.cli.commands.pattern import pattern_levels
 from bake.errors import FormatError
-from bake.writers.gltf import (EXTENSION, RGBD_MAX, radiance_sh_to_irradiance, rgbd_decode, rgbd_encode,
+from bake.writers.gltf import (EXTENSION, RGBD_MAX, gltf_sh, radiance_sh_to_irradiance, rgbd_decode, rgbd_encode,
                                write_gltf_ibl)
 
 
@@ -101,7 +101,7 @@ def test_gltf_structure_and_rgbd_round_trip(tmp_path):
     assert doc["asset"]["version"] == "2.0" and EXTENSION in doc["extensionsUsed"]
     light = doc["extensions"][EXTENSION]["lights"][0]
     assert light["specularImageSize"] == 32 and light["intensity"] == 2.0
-    assert np.allclose(light["irradianceCoefficients"], sh)
+    assert np.allclose(light["irradianceCoefficients"], gltf_sh(sh))  # z-mirrored: test_sh_as_babylon_reads_it
     assert doc["scenes"][0]["extensions"][EXTENSION]["light"] == 0
     assert len(light["specularImages"]) == 3 and all(len(r) == 6 for r in light["specularImages"])
     for m, faces in enumerate(light["specularImages"]):
@@ -181,6 +181,47 @@ def test_radiance_sh_to_irradiance_constant_environment():
     L1 = np.zeros((9, 3))
     L1[1] = 1.0
     assert radiance_sh_to_irradiance(L1, condon_shortley=False)[1, 0] == pytest.approx(-2 * math.pi / 3)
+
+
+def babylon_irradiance(coeffs, n):
+    """E(n) as Babylon.js reads a file's irradianceCoefficients in a right-handed scene, written
+    from its sources: the basis of Maths/sphericalPolynomial (SH3ylmBasisConstants x
+    SH3ylmBasisTrigonometricTerms: real SH with the Condon-Shortley phase) evaluated at
+    (x, y, -z) of the normal (pbrBlockReflection: irradianceVector.z *= -1 under
+    REFLECTIONMAP_OPPOSITEZ, which a right-handed scene sets for a cube without invertZ)."""
+    x, y, z = n[:, 0], n[:, 1], -n[:, 2]
+    k0, k1, k2 = math.sqrt(1 / (4 * math.pi)), math.sqrt(3 / (4 * math.pi)), math.sqrt(15 / (4 * math.pi))
+    Y = np.stack([np.full_like(x, k0), -k1 * y, k1 * z, -k1 * x, k2 * x * y, -k2 * y * z,
+                  math.sqrt(5 / (16 * math.pi)) * (3 * z * z - 1), -k2 * x * z, math.sqrt(15 / (16 * math.pi)) * (x * x - y * y)], -1)
+    return Y @ np.asarray(coeffs, np.float64)
+
+
+def test_sh_as_babylon_reads_it(tmp_path):
+    """Twin of what an engine gets: radiance SH L in bake's basis (Ramamoorthi & Hanrahan 2001,
+    eq. 3 constants, no Condon-Shortley phase) through write_for_target's glTF path; Babylon's
+    evaluation of the written coefficients at a normal n must be the irradiance
+    E(n) = sum A_l L_lm Y_lm(n) (R&H eq. 7-8) at the same n of bake's world (to R&H's 6 digits).
+    Measured in a real Babylon.js (tests/writers/test_engine_babylon.py): the coefficients as
+    first written (glTF axes, not z-mirrored) gave E(x, y, -z), off by 76-110 % on the axes
+    environment. Random L has every odd-z term, so a missing mirror or a sign fails here."""
+    from bake.writers.targets import write_for_target
+
+    rng = np.random.default_rng(3)
+    L = rng.normal(size=(9, 3))
+    n = rng.normal(size=(500, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    x, y, z = n.T
+    Y = np.stack([np.full_like(x, 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y,
+                  1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y)], -1)
+    A = np.array([math.pi] + [2 * math.pi / 3] * 3 + [math.pi / 4] * 5)
+    E = Y @ (A[:, None] * L)
+    write_for_target(tmp_path / "l.gltf", "gltf", chain(16, 16), irradiance_sh=L)
+    light = json.loads((tmp_path / "l.gltf").read_text())["extensions"][EXTENSION]["lights"][0]
+    got = babylon_irradiance(light["irradianceCoefficients"], n)
+    # R&H's constants are given to 6 digits: 1e-6 relative of the largest |E|
+    assert np.abs(got - E).max() < 1e-5 * np.abs(E).max(), np.abs(got - E).max()
+    unmirrored = babylon_irradiance(np.asarray(light["irradianceCoefficients"]) * np.array([1, 1, -1, 1, 1, -1, 1, -1, 1])[:, None], n)
+    assert np.abs(unmirrored - E).max() > 0.1 * np.abs(E).max()  # the check sees the mirror
 
 
 def test_pattern_gltf_order(tmp_path):

@@ -24,6 +24,7 @@ from bake.envmap import EnvMap
 from bake.products import specular as S
 from bake.products.irradiance import gltf_irradiance_coefficients, sh_project
 from bake.writers.image import write_image
+from bake.writers.gltf import gltf_sh
 
 VALIDATORS = Path(__file__).resolve().parents[2].parent / "shared" / "validators"
 VALIDATORS_HOME = Path(os.environ.get("VALIDATORS_HOME", Path.home() / ".cache" / "ibl-validators"))
@@ -218,7 +219,8 @@ def test_specular_gltf_is_a_complete_light(capsys, out_dir, env, ext):
     assert len(light["specularImages"]) == 2  # 32 and 16: the extension's chain stops near 16x16
     assert light["intensity"] == 2.5
     assert light["rotation"] == pytest.approx([0, 0.7071068, 0, 0.7071068], abs=1e-6)
-    np.testing.assert_allclose(light["irradianceCoefficients"], gltf_irradiance_coefficients(env), rtol=1e-12)
+    # the file holds them z-mirrored, as Babylon.js evaluates them (bake.writers.gltf.gltf_sh)
+    np.testing.assert_allclose(light["irradianceCoefficients"], gltf_sh(gltf_irradiance_coefficients(env)), rtol=1e-12)
     assert doc["asset"]["extras"]["bake"]["roughness"] == [0.0, 1.0]
     if ext == ".gltf":
         assert len(list(out_dir.glob("ibl.m*.f*.png"))) == 12

@@ -141,6 +141,19 @@ def test_capture_error_falls_as_one_over_root_samples(closed_box):
     assert rms[1] < rms[0] / 2.5  # 16x the samples: 4x less error for an unbiased estimator (>= 2.5x asked)
 
 
+def test_the_stated_error_is_the_size_of_the_deviations_for_iid_samples(closed_box):
+    """With sampler "random" the i.i.d. standard error is right in expectation: z = (capture -
+    twin) / stated error has RMS ~1 over the wall texels (1.07 and 1.00 for seeds 0 and 1 at 256
+    samples; 1.8 / 1.1 at 64 and 3.1 at 16, where the heavy tail near the emitter's edge is
+    under-sampled). With Sobol it is an over-estimate (tests above)."""
+    n = 8
+    ref = box_twin(np.array([0.0, 1.0, 0.0]), unit_dirs(n)).reshape(6, n, n)
+    a = build(closed_box, size=n, samples=256, points=[[0.0, 1.0, 0.0]], sampler="random", seed=1)[0]
+    walls = ref != LE
+    z = (a["capture.0"][..., 0] - ref)[walls] / a["error.0"][..., 0][walls]
+    assert 0.8 < np.sqrt(np.mean(z ** 2)) < 1.25
+
+
 # --------------------------------------------------------------------------- GGX on a plane
 def ggx_outgoing(nov, alpha, f0, specular=1.0, grid=300):
     """int F D V (n.l) dl over the hemisphere for a view at cos = nov (float64 midpoint rule in
@@ -385,3 +398,76 @@ def test_report_sweep_exact_capture_is_the_contour_integral_twin_and_records_err
     e16, e64 = (s["error"] for s in rec["settings"])
     assert e64["value"] < e16["value"] and all(s["seconds"] > 0 for s in rec["settings"])
     assert 0.2 < e16["measured_over_estimate"] <= 1.2  # the stated error is of the right size (Sobol: below 1)
+
+
+# --------------------------------------------------------------------------- GGX under lights
+def ggx_f_cos(l, v, alpha, f0):
+    """F D V (n.l) for unit l, v (k, 3) about n = +Y (float64, Walter 2007 D, Heitz 2014 G2)."""
+    h = l + v
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    a2 = alpha * alpha
+    D = a2 / (np.pi * ((h[..., 1] ** 2) * (a2 - 1) + 1) ** 2)
+    nl, nv = l[..., 1], v[..., 1]
+    lam = lambda x: 0.5 * (np.sqrt(1 + a2 * (1 - x * x) / (x * x)) - 1)  # noqa: E731
+    F = f0 + (1 - f0) * (1 - (v * h).sum(-1)) ** 5
+    return np.where(nl > 0, F * D / (1 + lam(nv) + lam(nl)) / (4 * nv * nl) * nl, 0.0)
+
+
+def test_a_point_light_on_a_metal_floor_is_the_exact_brdf_times_inverse_square(tmp_path):
+    """A delta light is one deterministic sample: the capture is F D V (n.l) I / r^2 to float32."""
+    b = Builder()
+    m = b.add_material("steel", base_color=(0.9, 0.9, 0.9), metallic=1.0, roughness=0.4)
+    p, f, n = quad_grid([-50, 0, -50], [0, 0, 100], [100, 0, 0])
+    b.add_mesh("floor", p, f, normals=n, material=m)
+    b.add_light("point", "bulb", intensity=100.0, translation=[0.3, 2.0, -0.2])
+    path = b.write(tmp_path / "bulb.gltf")
+    n_ = 8
+    arrays, _, _ = build(path, size=n_, samples=4, points=[[0.0, 1.0, 0.0]])
+    cap = arrays["capture.0"][3, ..., 0].astype(np.float64)
+    d = unit_dirs(n_).reshape(6, n_, n_, 3)[3].reshape(-1, 3)
+    y = np.array([0.0, 1.0, 0.0]) + (1.0 / -d[:, 1])[:, None] * d  # on the floor y = 0
+    to = np.array([0.3, 2.0, -0.2]) - y
+    r2 = (to * to).sum(1)
+    ref = ggx_f_cos(to / np.sqrt(r2)[:, None], -d, 0.16, 0.9) * 100.0 / r2
+    # float32 hit points (embree barycentrics) on the steep side of the lobe: 2.1e-5 measured at most
+    np.testing.assert_allclose(cap.reshape(-1), ref, rtol=1e-4)
+    assert np.all(arrays["error.0"][3] == 0)  # no random estimator took part
+
+
+def test_an_emissive_ceiling_on_a_glossy_floor_matches_the_area_quadrature(tmp_path):
+    """Black walls, a metal floor (roughness 0.3, F0 = 1) under the 10-nit ceiling: the floor shows the GGX
+    direct term alone, int_A F D V (n.l) L_e cos_l / r^2 dA -- the BRDF-sampled rays that hit the
+    emitter and the emitter's own samples, MIS-weighted."""
+    b = Builder()
+    black = b.add_material("black", base_color=(0.0,) * 3, specular=0.0)
+    metal = b.add_material("metal", base_color=(1.0, 1.0, 1.0), metallic=1.0, roughness=0.3)
+    lamp = b.add_material("lamp", base_color=(0.0,) * 3, specular=0.0, emissive=(1.0, 1.0, 1.0), emissive_strength=LE)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True, skip=("+y", "-y"))
+    b.add_mesh("walls", p, f, normals=n, material=black)
+    p, f, n = quad_grid([-1, 0, -1], [0, 0, 2], [2, 0, 0])
+    b.add_mesh("floor", p, f, normals=n, material=metal)
+    p, f, n = quad_grid([-1, 2, -1], [2, 0, 0], [0, 0, 2])
+    b.add_mesh("ceiling", p, f, normals=n, material=lamp)
+    path = b.write(tmp_path / "glossy.gltf")
+    n_ = 8
+    arrays, _, _ = build(path, size=n_, samples=256, points=[[0.0, 1.0, 0.0]])
+    cap = arrays["capture.0"][3, ..., 0].astype(np.float64)
+    err = arrays["error.0"][3, ..., 0].astype(np.float64)
+    d = unit_dirs(n_).reshape(6, n_, n_, 3)[3].reshape(-1, 3)
+    y = np.array([0.0, 1.0, 0.0]) + (1.0 / -d[:, 1])[:, None] * d
+    g = 250  # midpoint rule over the 2 x 2 m ceiling: 8 mm cells against a lobe ~0.2 m wide there
+    c = -1 + (np.arange(g) + 0.5) * 2.0 / g
+    X, Z = np.meshgrid(c, c, indexing="ij")
+    A = np.stack([X.ravel(), np.full(X.size, 2.0), Z.ravel()], -1)
+    ref = np.empty(len(y))
+    for k in range(len(y)):
+        to = A - y[k]
+        r2 = (to * to).sum(1)
+        l = to / np.sqrt(r2)[:, None]
+        cos_l = l[:, 1]  # the ceiling faces -Y: cos at the emitter = l . (0, 1, 0)
+        ref[k] = (ggx_f_cos(l, np.broadcast_to(-d[k], l.shape), 0.09, 1.0) * LE * cos_l / r2).sum() * (2.0 / g) ** 2
+    assert np.all(np.abs(cap.reshape(-1) - ref) <= 4 * err.reshape(-1) + 2e-3 * ref), (cap.reshape(-1) - ref) / ref
+    # measured RMS rel. 2.0 % at 128 samples, 1.2 % at 256, 0.53 % at 1024, 0.18 % at 4096 (the
+    # quadrature is good to 2e-5: grid 250 vs 700); with sampler "random" the z-scores have RMS
+    # 0.96 (1024) and 0.88 (4096): the stated error is the right size for i.i.d. samples
+    assert np.sqrt(np.mean((cap.reshape(-1) / ref - 1) ** 2)) < 0.02

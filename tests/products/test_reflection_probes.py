@@ -434,10 +434,12 @@ def test_a_point_light_on_a_metal_floor_is_the_exact_brdf_times_inverse_square(t
     assert np.all(arrays["error.0"][3] == 0)  # no random estimator took part
 
 
-def test_an_emissive_ceiling_on_a_glossy_floor_matches_the_area_quadrature(tmp_path):
-    """Black walls, a metal floor (roughness 0.3, F0 = 1) under the 10-nit ceiling: the floor shows the GGX
-    direct term alone, int_A F D V (n.l) L_e cos_l / r^2 dA -- the BRDF-sampled rays that hit the
-    emitter and the emitter's own samples, MIS-weighted."""
+@pytest.mark.parametrize("emitter", ["emissive mesh", "rect light"])
+def test_an_emissive_ceiling_on_a_glossy_floor_matches_the_area_quadrature(tmp_path, emitter):
+    """Black walls, a metal floor (roughness 0.3, F0 = 1) under a 2 x 2 m, 10-nit emitter at the
+    ceiling: the floor shows the GGX direct term alone, int_A F D V (n.l) L_e cos_l / r^2 dA. As an
+    emissive mesh: the BRDF-sampled rays that hit it and its own samples, MIS-weighted; as a rect
+    light (bake.scene.lighting's Urena sampler; not in the ray tracer): light samples alone."""
     b = Builder()
     black = b.add_material("black", base_color=(0.0,) * 3, specular=0.0)
     metal = b.add_material("metal", base_color=(1.0, 1.0, 1.0), metallic=1.0, roughness=0.3)
@@ -446,8 +448,12 @@ def test_an_emissive_ceiling_on_a_glossy_floor_matches_the_area_quadrature(tmp_p
     b.add_mesh("walls", p, f, normals=n, material=black)
     p, f, n = quad_grid([-1, 0, -1], [0, 0, 2], [2, 0, 0])
     b.add_mesh("floor", p, f, normals=n, material=metal)
-    p, f, n = quad_grid([-1, 2, -1], [2, 0, 0], [0, 0, 2])
-    b.add_mesh("ceiling", p, f, normals=n, material=lamp)
+    if emitter == "emissive mesh":
+        p, f, n = quad_grid([-1, 2, -1], [2, 0, 0], [0, 0, 2])
+        b.add_mesh("ceiling", p, f, normals=n, material=lamp)
+    else:
+        b.add_light("rect", "panel", intensity=LE, width=2.0, height=2.0, translation=[0.0, 2.0, 0.0],
+                    rotation=generate.rotation_towards([0.0, -1.0, 0.0]))
     path = b.write(tmp_path / "glossy.gltf")
     n_ = 8
     arrays, _, _ = build(path, size=n_, samples=256, points=[[0.0, 1.0, 0.0]])
@@ -470,4 +476,5 @@ def test_an_emissive_ceiling_on_a_glossy_floor_matches_the_area_quadrature(tmp_p
     # measured RMS rel. 2.0 % at 128 samples, 1.2 % at 256, 0.53 % at 1024, 0.18 % at 4096 (the
     # quadrature is good to 2e-5: grid 250 vs 700); with sampler "random" the z-scores have RMS
     # 0.96 (1024) and 0.88 (4096): the stated error is the right size for i.i.d. samples
+    # (the rect light, Urena's solid-angle sampler: 0.40 % at 256)
     assert np.sqrt(np.mean((cap.reshape(-1) / ref - 1) ** 2)) < 0.02

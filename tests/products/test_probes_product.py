@@ -213,13 +213,18 @@ def test_hard_cases(tmp_path):
 
 
 def test_two_rooms_dark_side_stays_dark(tmp_path):
-    """Probes on both sides of the shared wall, within one spacing of it (the wall layer at x = 0,
-    its neighbours at +-0.5 m): the irradiance read in the closed room B stays <= 2 % of room A's
-    with the remedies, and the test fails without the visibility test (trilinear alone leaks)."""
+    """Probes on both sides of the shared wall, within one spacing of it (layers at x = -0.25 and
+    +0.25, the sun 1e5 lux and a sky through room A's skylight): the irradiance read in the closed
+    room B stays <= 2 % of room A's with the remedies, and the test fails without the visibility
+    test (trilinear alone leaks)."""
     from bake import ingest
+    from bake.analysis.report.probes import BETWEEN
 
     rooms = generate.two_rooms().write(tmp_path / "rooms.gltf")
-    b = build.bake(settings(rooms, spacing=0.5, rays=32), ingest.load("procedural:uniform:value=1000:size=8"))
+    b = build.bake(settings(rooms, spacing=0.5, rays=32, box=BETWEEN),
+                   ingest.load("procedural:uniform:value=1000:size=8"))
+    assert np.allclose(sorted(set(np.round(b.arrays["positions"][:, 0] - b.arrays["offsets"][:, 0], 6)))[5:7],
+                       [-0.25, 0.25])
     vol = get("probes").load(b.arrays, b.meta)
     rng = np.random.default_rng(5)
     n = rng.normal(size=(400, 3))
@@ -231,3 +236,5 @@ def test_two_rooms_dark_side_stays_dark(tmp_path):
     assert Eb.mean() <= 0.02 * Ea.mean()
     Eb_plain = shade.evaluate(vol, xb, n, visibility=False) @ LUMA
     assert Eb_plain.mean() > 0.02 * Ea.mean()  # without the visibility test the wall leaks
+    print(f"dark / lit: {Eb.mean() / Ea.mean():.2e} with the remedies, {Eb_plain.mean() / Ea.mean():.2e} without "
+          "the visibility test")

@@ -12,9 +12,10 @@ Scenes (the lighting is the scene's own; the report's environments are not used)
               under the sky, the same box and spacing; points outside the sphere: contact
               occlusion that a 0.5 m grid interpolates.
   two_rooms   bake.scene.generate.two_rooms (a skylight in room A, room B closed, the wall between
-              them 3 cm thick) under the same sky and a SUN_LUX lux delta sun, probes over the
-              scene's bounds at 0.5 m (a layer inside the shared wall, layers on every outer
-              surface). Points uniform in room A's and room B's air, random normals.
+              them 3 cm thick) under the same sky and a SUN_LUX lux delta sun, probes at 0.5 m in
+              the box BETWEEN: layers 0.25 m on either side of the wall (trilinear weights reach
+              across it), layers on the floor, ceiling and end walls. Points uniform in room A's
+              and room B's air, random normals.
 
 Reference (independent of bake.scene.lighting; float64 numpy with embree visibility only):
     E(x, n) = E_sun max(n . l, 0) V(x, l) + pi L_sky (1/M) sum_m V(x, w_m),
@@ -36,9 +37,9 @@ Per setting (rays per probe and estimator):
   memory_bytes the three textures' bytes (rgba16f SH and irradiance, rg32f distance)
 Time: wall seconds of the bake (read, relocate, gather, dilate), best of N.
 
-`remedies(...)` (the docs' table): the two-room scene at one ray count with each remedy added in
-turn: none, validity, + relocation, + dilation (read without validity, what dilation is for),
-all + the visibility test.
+`remedies(...)` (the docs' table): the two-room scene lit by the sky alone at one ray count, read
+with each remedy: none, validity, dilation (read without validity, what dilation is for),
+relocation, the visibility test alone, and all of them.
 """
 
 import math
@@ -56,6 +57,9 @@ REFERENCE_SAMPLES = {"small": 2048, "full": 8192}
 POINTS = {"small": 300, "full": 1500}
 RAYS = {"small": [32, 128, 512], "full": [32, 64, 128, 256, 512, 1024, 2048]}
 SCENES = ("plane", "sphere_on_plane", "two_rooms")
+# the two-room box whose probe layers straddle the shared wall: x = -0.25 and +0.25 (12 layers
+# from -2.75 to 2.75), the classic leak (trilinear weights across the wall)
+BETWEEN = [[-2.75, 0.0, -1.5], [2.75, 2.5, 1.5]]
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
@@ -133,6 +137,8 @@ def settings_for(name, path, rays, **over):
     s = {**prod.defaults(), "scene": str(path), "spacing": SPACING, "rays": int(rays)}
     if name in ("plane", "sphere_on_plane"):
         s["box"] = [[-2.0, 0.0, -2.0], [2.0, 2.0, 2.0]]
+    else:
+        s["box"] = BETWEEN
     s.update(over)
     return s
 
@@ -153,9 +159,9 @@ def reference(name, baked_scene_path, x, n, size):
     V, F, _ = sc.triangles()
     tr = Tracer(V, F)
     sun = None
-    if name == "two_rooms":
+    if name == "two_rooms" and sc.lights[0].intensity > 0:
         l = -np.asarray(sc.lights[0].direction, np.float64)
-        sun = (SUN_LUX, l / np.linalg.norm(l))
+        sun = (float(sc.lights[0].intensity), l / np.linalg.norm(l))
     E, se, sunlit = reference_irradiance(tr, x, n, SKY, sun, REFERENCE_SAMPLES[size])
     if name == "plane":
         closed = math.pi * SKY * (1 + n[:, 1]) / 2
@@ -246,28 +252,31 @@ def sweep_scene(name, size, folder, say=lambda msg: None):
 
 
 def remedies(folder, rays=128, size="small", say=lambda msg: None):
-    """[(name, error dict)] of the two-room scene with each remedy added in turn (module docstring)."""
+    """[(name, error dict)] of the two-room scene lit by the sky alone (its skylight; no sun, so
+    room A's error is the probes' and not the unresolvable sun beam's), probe layers at 0.25 m on
+    either side of the wall (BETWEEN), each remedy in turn."""
     from bake.products.probes import build
+    from bake.scene import generate
 
-    path = scene_builder("two_rooms").write(f"{folder}/two_rooms.gltf")
+    path = generate.two_rooms(sun_lux=0.0).write(f"{folder}/two_rooms_sky.gltf")
     env = environment()
     x, n, side = points("two_rooms", POINTS[size])
     Eref, _, sunlit, _ = reference("two_rooms", path, x, n, size)
-    out = []
-    plain = read_volume(build.bake(settings_for("two_rooms", path, rays, relocate=False, dilate=False), env))
-    reloc = read_volume(build.bake(settings_for("two_rooms", path, rays, relocate=True, dilate=False), env))
-    full = read_volume(build.bake(settings_for("two_rooms", path, rays, relocate=True, dilate=True), env))
     say("probes: remedies")
+    plain = read_volume(build.bake(settings_for("two_rooms", path, rays, relocate=False, dilate=False), env))
+    dilated = read_volume(build.bake(settings_for("two_rooms", path, rays, relocate=False, dilate=True), env))
+    full = read_volume(build.bake(settings_for("two_rooms", path, rays, relocate=True, dilate=True), env))
+    out = []
     for label, vol, shader in (
             ("none (trilinear)", plain, dict(validity=False, visibility=False)),
             ("validity", plain, dict(validity=True, visibility=False)),
-            ("validity + relocation", reloc, dict(validity=True, visibility=False)),
-            ("relocation + dilation, read without validity", full, dict(validity=False, visibility=False)),
-            ("relocation, read without validity (no dilation)", reloc, dict(validity=False, visibility=False)),
-            ("validity + relocation + dilation + visibility", full, dict(validity=True, visibility=True)),
-            ("visibility alone (no relocation, no validity)", plain, dict(validity=False, visibility=True))):
+            ("dilation, read without validity", dilated, dict(validity=False, visibility=False)),
+            ("relocation (+ validity)", full, dict(validity=True, visibility=False)),
+            ("visibility alone", plain, dict(validity=False, visibility=True)),
+            ("relocation + dilation + validity + visibility", full, dict(validity=True, visibility=True))):
         e = errors("two_rooms", vol, x, n, side, Eref, sunlit, **shader)
         e["invalid_probes"] = int((vol["state"] == 0).sum())
+        e["dilated_probes"] = int((vol["state"] == 3).sum())
         out.append((label, e))
     return out
 

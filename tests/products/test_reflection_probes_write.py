@@ -210,3 +210,9 @@ def test_values_above_half_float_fail_unless_clamped_or_stored_as_float(tmp_path
     assert struct.unpack_from("<I", data, 12)[0] == 109  # VK_FORMAT_R32G32B32A32_SFLOAT
     code, _, err = run([*argv, "--overrange", "clamp"], capsys)
     assert code == 0 and "clamp" in err.lower(), err
+
+
+def test_a_probe_too_large_to_hold_is_refused_before_any_work(room, tmp_path, capsys):
+    code, _, err = run(["reflection-probes", room, str(tmp_path / "p.ktx2"), "--size", "1024"], capsys)
+    assert code == 1 and err.startswith("error: --size: 1024 with supersample 2 is 25165824 rays per probe")
+    assert list(tmp_path.glob("p.*")) == []

@@ -244,7 +244,8 @@ def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
         voh = Lt._dot(v[:, None], h)
         return np.where(voh > 0, ggx_vndf_pdf(vl, hl, alpha[:, None]) / (4.0 * np.where(voh > 0, voh, 1.0)), 0.0)
 
-    def accumulate(est, count, lo, hi, S):
+    def accumulate(est, S):
+        """Per-point sums of the block's estimates and their squares, in sample order."""
         S[0] += Lt._scan_sum(est, 1)
         S[1] += Lt._scan_sum(est * est, 1)
 
@@ -297,7 +298,7 @@ def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
                         pm = emissive_pdf(em, j[lit], tt, np.abs(cos_l))
                         L[lit] = em.Le[j[lit]] * _power(n_b * pb.reshape(-1)[idx[lit]], n_m * pm)[:, None]
                 est.reshape(-1, 3)[idx] = wt.reshape(-1, 3)[idx] * L
-            accumulate(est, n_b, lo, hi, S)
+            accumulate(est, S)
         finish(S, n_b)
     # environment sampling
     if n_e:
@@ -312,7 +313,7 @@ def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
             est = np.where(ok[..., None], fc * L * (wgt / np.where(ok, pe, 1.0))[..., None], 0.0)
             mask = ok & (est > 0).any(-1)
             est = est * vis(np.broadcast_to(o[:, None], w.shape), w, np.full(pe.shape, np.inf), mask)[..., None]
-            accumulate(est, n_e, lo, hi, S)
+            accumulate(est, S)
         finish(S, n_e)
     # emissive triangles
     if n_m:
@@ -331,7 +332,7 @@ def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
             ws = d / np.where(length > 0, length, 1.0)[..., None]
             mask = ok & (est > 0).any(-1)
             est = est * vis(np.broadcast_to(o[:, None], w.shape), ws, length, mask)[..., None]
-            accumulate(est, n_m, lo, hi, S)
+            accumulate(est, S)
         finish(S, n_m)
     # lights: delta ones once, the others by their samplers
     for li, src in enumerate(sh.lights):
@@ -354,7 +355,7 @@ def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
             fc, ok = f_cos(w)
             est = fc * val
             est = est * _shadow(vis, src, y, o, w, dist, ok & (est > 0).any(-1))[..., None]
-            accumulate(est, count, lo, hi, S)
+            accumulate(est, S)
         finish(S, count)
     return mean, var, vis.rays
 

@@ -23,6 +23,8 @@ PROXIES = ("box", "sphere")
 FORMATS = ("rgba16f", "rgba32f")
 MAX_SIZE = 1024
 MAX_PROBES = 256
+MAX_RAYS = 1 << 22  # camera rays per probe (6 N^2 s^2: 512^2 x 6 at s = 1, 256^2 x 6 at s = 2): the capture
+# holds every hit point of a probe in memory at once, so a larger probe is refused before any work
 # The planner's rule for "a specular material" (plan_scene): a material of any mesh (static or
 # moving: a moving glossy object reads the probes too; only static meshes are captured) whose
 # perceptual roughness is below ROUGHNESS_MAX and whose specular lobe is not off (specularFactor
@@ -65,6 +67,9 @@ def check_settings(p):
     integer("region_cells", 2, 128)
     integer("min_size", 1, MAX_SIZE)
     integer("seed", 0, 2**32 - 1)
+    rays = 6 * p["size"] ** 2 * p["supersample"] ** 2
+    need(rays <= MAX_RAYS, "size", f"{p['size']} with supersample {p['supersample']} is {rays} rays per probe "
+         f"(expected at most {MAX_RAYS}: 6 size^2 supersample^2, each a surface point with its own samples)")
     need(p["min_size"] <= p["size"], "min_size", f"{p['min_size']} is larger than the size {p['size']} (expected <= size)")
     need(p.get("proxy") in PROXIES, "proxy", f"{p.get('proxy')!r} (expected one of {', '.join(PROXIES)})")
     need(p.get("sampler") in SAMPLERS, "sampler", f"{p.get('sampler')!r} (expected one of {', '.join(SAMPLERS)})")

@@ -61,6 +61,7 @@ import numpy as np
 from bake.envmap import EnvMap
 from bake.errors import InputError
 
+SUN_MODES = ("keep", "extract")  # a config source's `sun`: as it is, or the residual of extract()
 SEED_CONTRAST = 50.0  # a texel this many times the sky level B can seed a source
 MIN_CONTRAST = 20.0  # the region's mean / its ring's median: "far above the surroundings"
 MAX_RADIUS_DEG = 5.0  # compact: the region and its margin fit a cap of this angular radius (0.024 sr)

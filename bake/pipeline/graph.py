@@ -143,8 +143,15 @@ def load_source(cfg, node):
     from bake.pipeline.config import source_path
 
     s = node.settings
-    return ingest.load(source_path(cfg, s["input"]), from_layout=s.get("from"), nonfinite=s["nonfinite"],
-                       colorspace=s.get("colorspace"), working=s["working_space"])
+    env = ingest.load(source_path(cfg, s["input"]), from_layout=s.get("from"), nonfinite=s["nonfinite"],
+                      colorspace=s.get("colorspace"), working=s["working_space"])
+    if s.get("sun") == "extract":  # the residual feeds every product; the lights ride in its meta
+        from bake.ingest.sun import extract
+
+        ex = extract(env)
+        env = ex.residual
+        env.meta["sun_lights"] = ex.as_json(env.luma())["lights"]
+    return env
 
 
 def compute_product(node, env, folder):

@@ -35,7 +35,7 @@ from bake.cache import canonical, sha256_bytes, sha256_file
 from bake.errors import InputError
 
 GRAPH = "bake.pipeline.graph"  # runs every node kind (its node functions): its own source is in every key
-SOURCE_ROOTS = ("bake.ingest",)
+SOURCE_ROOTS = ("bake.ingest", "bake.ingest.sun")  # sun: a source's `sun = "extract"` (graph.load_source)
 WRITER_FUNCTIONS = {"write": "write_product", "target": "write_target"}  # node kind -> its function in GRAPH
 
 

@@ -28,6 +28,7 @@ def generate(products=None):
     """The whole schema as a dict: fixed parts + the registry's product fragments."""
     from bake import products as registry
     from bake.ingest import FROM_CHOICES, NONFINITE_POLICIES, WORKING_SPACES
+    from bake.ingest.sun import SUN_MODES
     from bake.pipeline.presets import QUALITY_PRESETS
     from bake.writers.packing import OVERRANGE_POLICIES
 
@@ -43,7 +44,9 @@ def generate(products=None):
             "from": {"enum": list(FROM_CHOICES)},
             "nonfinite": {"enum": list(NONFINITE_POLICIES)},
             "colorspace": {"type": "string"},
-            "working_space": {"enum": list(WORKING_SPACES)}}},
+            "working_space": {"enum": list(WORKING_SPACES)},
+            "sun": {"enum": list(SUN_MODES), "description": "extract: the products read the environment with its compact "
+                    "dominant sources removed (bake.ingest.sun); keep (default): as it is."}}},
         "product": {"type": "object", "required": ["type"], "properties": {"type": {"enum": list(products)}},
                     "allOf": [{"if": {"properties": {"type": {"const": n}}}, "then": {"$ref": f"#/$defs/{n}"}}
                               for n in products]},

@@ -216,3 +216,23 @@ def test_a_probe_too_large_to_hold_is_refused_before_any_work(room, tmp_path, ca
     code, _, err = run(["reflection-probes", room, str(tmp_path / "p.ktx2"), "--size", "1024"], capsys)
     assert code == 1 and err.startswith("error: --size: 1024 with supersample 2 is 25165824 rays per probe")
     assert list(tmp_path.glob("p.*")) == []
+
+
+@pytest.mark.parametrize("extras,what", [
+    ({"reflection_probes": [[0, 1]]}, "extras.reflection_probes[0]: [0, 1] (expected a position [x, y, z]"),
+    ({"reflection_probes": "hall"}, "extras.reflection_probes: 'hall' (expected a list of"),
+])
+def test_bad_probe_extras_are_one_error_line_naming_them(tmp_path, capsys, extras, what):
+    b = Builder()
+    m = b.add_material("steel", metallic=1.0, roughness=0.1)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True)
+    b.add_mesh("room", p, f, normals=n, material=m)
+    path = b.write(tmp_path / "room.gltf")
+    doc = json.loads(Path(path).read_text())
+    doc["scenes"][doc.get("scene", 0)]["extras"] = extras
+    Path(path).write_text(json.dumps(doc))
+    out = tmp_path / "o"
+    out.mkdir()
+    code, _, err = run(["reflection-probes", str(path), str(out / "p.ktx2"), *FAST], capsys)
+    assert code == 1 and err.startswith(f"error: {path}: {what}") and len(err.strip().splitlines()) == 1, err
+    assert list(out.iterdir()) == []

@@ -170,8 +170,8 @@ def settle(tracer, name, p, dirs, where, configured_probe=True):
 
 # --------------------------------------------------------------------------- automatic placement
 def regions(tracer, lo, hi, cells):
-    """Enclosed regions of the scene (module docstring, rule 4) -> ([cell index arrays], centres
-    (n, 3, 3) grid, cell size). Cells are numbered x-major: (i, j, k) -> (i ny + j) nz + k."""
+    """Enclosed regions of the scene (module docstring, rule 4) -> ([cell index arrays], cell
+    centres (nx, ny, nz, 3), cell size). Cells are numbered x-major: (i, j, k) -> (i ny + j) nz + k."""
     lo = np.asarray(lo, np.float64)
     hi = np.asarray(hi, np.float64)
     extent = float(np.max(hi - lo))

@@ -66,8 +66,13 @@ from bake.errors import ConfigError
 from bake.analysis.lut import read_bilinear as sample_dfg  # texel centres, clamp-to-edge: (table, n.v, roughness)
 from bake.brdf import hammersley
 
-DEFAULT_SIZE = 48  # sphere cell side in pixels
+DEFAULT_SIZE = 128  # sphere cell side in pixels (`bake preview`'s default)
 DEFAULT_COLUMNS = 8
+SUPERSAMPLE = 2  # `bake preview`'s normals per pixel side (2 x 2; the brute force's samples spread over them)
+# render()'s own defaults stay one centred normal per pixel on 48 px cells: its callers (the report,
+# the tests' quadratures at pixel-centre normals) pass what they measure
+RENDER_SIZE = 48
+MIN_SUB_SAMPLES = 16  # brute-force samples per sub-normal at least (8 per half)
 SPEC_SIZE = 128  # face width of the prefiltered chain (8 levels, 128 .. 1)
 SPEC_QUALITY = "production"
 DFG_SIZE = 64
@@ -80,6 +85,14 @@ DIELECTRIC_ALBEDO = (0.50, 0.18, 0.12)  # a brick-red plastic: shows the white s
 SPHERE_FILL = 0.9  # sphere radius / half the cell side (a small gap between spheres)
 NOV_BANDS = (0.0, 0.25, 0.5, 1.0)  # the n.v bands of `errors_by_nov`
 MIDDLE_GREY = 0.18  # the automatic exposure maps the mean sphere luminance here
+SUN_MODES = ("keep", "extract")  # --sun: the environment as it is, or its sun as an analytic light
+# How the split-sum side shades an extracted sun: GGX by the representative point with Karis's
+# normalisation (bake.analysis.arealights.sphere_representative_point, a distant sphere of angular
+# radius sigma: r / d = sin sigma), Schlick's Fresnel at the representative point's half vector;
+# Lambert by the exact horizon-clipped disk irradiance (bake.ingest.sun.disk_irradiance, Snyder 1996);
+# r = 0 is the mirror: F(n.v) L where R falls inside the disk.
+SUN_SHADINGS = ("representative_point",)
+LOOKUPS = ("plain",)  # how the split sum reads the chain: plain = L_pre(R, lod(r)) (read_chain)
 
 
 # ---------------------------------------------------------------------------- geometry
@@ -101,6 +114,27 @@ def sphere_grid(size, columns, rows=2):
     col = np.repeat(np.arange(columns), size)[None, :].repeat(rows * size, 0)
     row = np.repeat(np.arange(rows), size)[:, None].repeat(columns * size, 1)
     return n, mask, col, row
+
+
+def sphere_subgrid(size, columns, rows=2, supersample=SUPERSAMPLE):
+    """Sub-pixel normals of the sphere grid: normals (H, W, K, 3), valid (H, W, K) (inside the
+    sphere), with K = supersample^2 points on a regular sub-grid of each pixel, plus sphere_grid's
+    mask (pixel centre inside), column and row. Every masked pixel has a valid sub-normal (the one
+    towards the sphere's centre is nearer to it than the pixel's centre)."""
+    n0, mask, col, row = sphere_grid(size, columns, rows)
+    k = int(supersample)
+    o = ((np.arange(k) + 0.5) / k - 0.5) * (2.0 / size / SPHERE_FILL)  # sub-pixel offsets, sphere units
+    ox, oy = np.meshgrid(o, -o, indexing="xy")
+    c = (np.arange(size) + 0.5) / size * 2.0 - 1.0
+    X = np.tile(c / SPHERE_FILL, columns)[None, :].repeat(rows * size, 0)
+    Y = np.tile(-c / SPHERE_FILL, rows)[:, None].repeat(columns * size, 1)
+    SX = X[..., None] + ox.ravel()
+    SY = Y[..., None] + oy.ravel()
+    r2 = SX * SX + SY * SY
+    valid = (r2 < 1.0) & mask[..., None]
+    n = np.stack([SX, SY, np.sqrt(np.maximum(1.0 - r2, 0.0))], axis=-1)
+    n[~valid] = (0.0, 0.0, 1.0)
+    return n, valid, mask, col, row
 
 
 def reflect_view(n):
@@ -254,75 +288,209 @@ def sphere_errors(split, brute, mask, col, row, columns, rows=2, nov=None, noise
     return err, bands, nz
 
 
-def split_sum(chain, dfg_table, E, size, columns, metal_f0=METAL_F0, albedo=DIELECTRIC_ALBEDO):
-    """The split-sum image (H, W, 3) float64 of the grid from a GGX chain, a single-kind DFG table
-    (A, B) and the irradiance E (P, 3) at the grid's sphere pixels (mask order)."""
+def specular_lookup(chain, R, n, nov, roughness, lookup="plain"):
+    """What the shader reads from the prefiltered chain for reflection rays R (P, 3) of normals n
+    (P, 3) at n.v `nov` (P,) and one roughness: `plain` = L_pre(R, lod(r)) (read_chain)."""
+    if lookup == "plain":
+        return read_chain(chain, R, roughness)
+    raise ConfigError("--lookup", f"unknown lookup {lookup!r} (expected one of {', '.join(LOOKUPS)})")
+
+
+def _view_frames(n):
+    """Per normal (P, 3) with v = +Z: the shading frame of bake.analysis.arealights (n = +z, v in
+    the xz plane: x along v's tangential part; any tangent where n = v). Returns (x, y) (P, 3)."""
+    from bake.brdf.sampling import orthonormal_basis
+
+    v = np.array([0.0, 0.0, 1.0])
+    t = v[None, :] - n[:, 2:3] * n
+    tl = np.linalg.norm(t, axis=1, keepdims=True)
+    fallback, _ = orthonormal_basis(n)
+    x = np.where(tl > 1e-9, t / np.where(tl > 1e-9, tl, 1.0), fallback)
+    return x, np.cross(n, x)
+
+
+def shade_sun(light, n, roughness, f0, albedo, shading="representative_point"):
+    """Split-sum side of an extracted sun (bake.ingest.sun) at normals n (P, 3), v = +Z, one
+    roughness: (specular + diffuse) radiance (P, 3). See SUN_SHADINGS."""
+    from bake.analysis.arealights import closest_on_sphere, mirror_dir, normalize, sphere_representative_point
+    from bake.ingest.sun import disk_irradiance
+
+    if shading not in SUN_SHADINGS:
+        raise ConfigError("--sun-shading", f"unknown sun shading {shading!r} (expected one of {', '.join(SUN_SHADINGS)})")
+    n = np.asarray(n, np.float64)
+    P = n.shape[0]
+    L = np.asarray(light["radiance"], np.float64)
+    d = np.asarray(light["direction"], np.float64)
+    sigma = float(light["angular_radius"])
+    f0 = np.asarray(f0, np.float64)
+    nov = np.clip(n[:, 2], 1e-6, 1.0)
+    diffuse = np.asarray(albedo, np.float64) * disk_irradiance(light, n) / np.pi
+    alpha = float(roughness_to_alpha(roughness))
+    if alpha == 0.0:  # the mirror: the disk where R falls inside it
+        R = reflect_view(n)
+        inside = (R @ d >= np.cos(sigma)).astype(np.float64)
+        F = f0 + (1.0 - f0) * (1.0 - nov[:, None]) ** 5
+        return F * L * inside[:, None] + diffuse
+    x, y = _view_frames(n)
+    centre = np.stack([x @ d, y @ d, n @ d], axis=-1)  # the sun at distance 1, radius sin(sigma)
+    sph = {"centre": centre, "radius": np.full(P, np.sin(sigma))}
+    spec = sphere_representative_point(sph, nov, np.full(P, alpha))
+    # Schlick at the representative point's half vector (the shortcut itself is for F = 1)
+    l_rp = normalize(closest_on_sphere(centre, sph["radius"], mirror_dir(nov)))
+    v = np.stack([np.sqrt(np.maximum(1.0 - nov * nov, 0.0)), np.zeros(P), nov], axis=-1)
+    h = normalize(v + l_rp)
+    voh = np.clip(np.sum(v * h, axis=-1), 0.0, 1.0)
+    F = f0 + (1.0 - f0) * (1.0 - voh[:, None]) ** 5
+    return spec[:, None] * F * L + diffuse
+
+
+def shade_split(chain, dfg_table, n, roughness, E, f0, albedo, lights=(), lookup="plain",
+                sun_shading="representative_point"):
+    """Split-sum radiance (P, 3) at normals n (P, 3) (v = +Z) for one roughness and material:
+    L_pre (f0 A + f90 B) + albedo E / pi (Karis 2013, eq. 5-8; f90 = 1), plus each analytic light
+    of `lights` (bake.ingest.sun's) shaded by shade_sun."""
+    nov = n[:, 2]
+    pre = specular_lookup(chain, reflect_view(n), n, nov, roughness, lookup)
+    ab = sample_dfg(dfg_table, nov, np.full(n.shape[0], roughness))
+    out = pre * (np.asarray(f0) * ab[:, 0:1] + ab[:, 1:2]) + np.asarray(albedo) * E / np.pi
+    for light in lights:
+        out = out + shade_sun(light, n, roughness, f0, albedo, sun_shading)
+    return out
+
+
+def split_sum(chain, dfg_table, E, size, columns, metal_f0=METAL_F0, albedo=DIELECTRIC_ALBEDO, lights=(),
+              lookup="plain"):
+    """The split-sum image (H, W, 3) float64 of the grid (one normal per pixel, sphere_grid) from a
+    GGX chain, a single-kind DFG table (A, B) and the irradiance E (P, 3) at the grid's sphere
+    pixels (mask order), plus analytic `lights` (shade_sun)."""
     n, mask, col, row = sphere_grid(size, columns)
     rough = np.arange(columns) / (columns - 1)
     mats = materials(metal_f0, albedo)
     split = np.zeros(mask.shape + (3,))
     Eimg = np.zeros(mask.shape + (3,))
     Eimg[mask] = E
-    nov = n[..., 2]
-    R = reflect_view(n)
     for j, r in enumerate(rough):
-        m = mask & (col == j)
-        pre = read_chain(chain, R[m], r)
-        ab = sample_dfg(dfg_table, nov[m], np.full(int(m.sum()), r))
         for i, (_, f0, alb) in enumerate(mats):
-            mi = m & (row == i)
-            sel = row[m] == i
-            # Karis 2013, eq. 5-8: L_pre(R) (f0 A + f90 B), f90 = 1; Lambert: albedo E / pi
-            split[mi] = pre[sel] * (f0 * ab[sel, 0:1] + ab[sel, 1:2]) + alb * Eimg[mi] / np.pi
+            mi = mask & (col == j) & (row == i)
+            split[mi] = shade_split(chain, dfg_table, n[mi], r, Eimg[mi], f0, alb, lights, lookup)
     return split
 
 
-def render(env: EnvMap, size=DEFAULT_SIZE, columns=DEFAULT_COLUMNS, samples=SAMPLES, spec_size=SPEC_SIZE,
+def render(env: EnvMap, size=RENDER_SIZE, columns=DEFAULT_COLUMNS, samples=SAMPLES, spec_size=SPEC_SIZE,
            spec_quality=SPEC_QUALITY, mapping="linear", dfg_size=DFG_SIZE, irradiance="sh3",
-           metal_f0=METAL_F0, albedo=DIELECTRIC_ALBEDO, chain=None, dfg_table=None):
+           metal_f0=METAL_F0, albedo=DIELECTRIC_ALBEDO, chain=None, dfg_table=None, supersample=1,
+           sun="keep", sun_shading="representative_point", lookup="plain"):
     """Both renderings of the sphere grid of `env`, their per-sphere errors and the settings.
+
+    Every pixel is the mean over supersample^2 sub-pixel normals (sphere_subgrid) in both
+    renderings; the brute force spreads its `samples` per pixel over them (samples / K each).
+    `sun`: "keep" (the split sum reads the whole environment) or "extract" (bake.ingest.sun: the
+    split sum reads the residual's products and shades each extracted light by shade_sun); the
+    brute force always renders the original environment, so the sun is the real disk there.
+    `lookup`: how the split sum reads the chain (specular_lookup).
 
     Returns a dict: split, brute (H, W, 3) float64 linear radiance (0 outside the spheres),
     mask (H, W), noise (H, W, 3) (brute-force standard-error estimate), roughness (columns,),
     rows [names], errors (2, columns), errors_by_nov (2, columns, bands), brute_noise (2, columns),
-    nov_bands, settings, seconds, products (the chain, the DFG table, E at the sphere pixels).
-    `chain` / `dfg_table`: prebaked products to use instead of baking them here."""
+    nov_bands, settings, seconds, products (the chain, the DFG table, E at the pixel centres
+    (mask order; the residual's with `extract`), the extracted lights).
+    `chain` / `dfg_table`: prebaked products to use instead of baking them here (with
+    sun="extract", `chain` must be the residual's)."""
     from bake.products import dfg, specular
 
     validate(size, columns, samples, spec_size, dfg_size, irradiance)
+    if sun not in SUN_MODES:
+        raise ConfigError("--sun", f"unknown sun mode {sun!r} (expected one of {', '.join(SUN_MODES)})")
+    if lookup not in LOOKUPS:
+        raise ConfigError("--lookup", f"unknown lookup {lookup!r} (expected one of {', '.join(LOOKUPS)})")
+    if sun_shading not in SUN_SHADINGS:
+        raise ConfigError("--sun-shading", f"unknown sun shading {sun_shading!r} (expected one of {', '.join(SUN_SHADINGS)})")
+    if not 1 <= int(supersample) <= 8:
+        raise ConfigError("--supersample", f"{supersample} (expected 1 .. 8 normals per pixel side)")
     t0 = time.perf_counter()
-    n, mask, col, row = sphere_grid(size, columns)
+    K = int(supersample) ** 2
+    nsub, valid, mask, col, row = sphere_subgrid(size, columns, supersample=supersample)
+    n = nsub.reshape(-1, 3)  # sub-normals, pixel-major
     rough = np.arange(columns) / (columns - 1)
     mats = materials(metal_f0, albedo)
+    lights, extraction = [], None
+    shaded_env = env
+    if sun == "extract":
+        from bake.ingest.sun import extract
+
+        extraction = extract(env)
+        lights = extraction.lights
+        shaded_env = extraction.residual
     if chain is None:
-        chain = specular.prefilter(env, spec_size, quality=spec_quality, mapping=mapping)
+        chain = specular.prefilter(shaded_env, spec_size, quality=spec_quality, mapping=mapping)
     if dfg_table is None:
         dfg_table, _ = dfg.build(size=dfg_size, kind="single")
     t1 = time.perf_counter()
 
     H, W = mask.shape
-    brute = np.zeros((H, W, 3))
-    noise = np.zeros((H, W, 3))
-    nov = n[..., 2]
-    E = irradiance_at(env, n[mask], irradiance)
-    split = split_sum(chain, dfg_table, E, size, columns, metal_f0, albedo)
+    flat = np.arange(H * W).reshape(H, W)
+    vflat = valid.reshape(H * W, K)
+    pix = np.repeat(np.arange(H * W), K)[vflat.ravel()]  # the pixel of every valid sub-normal
+    sub = np.tile(np.arange(K), H * W)[vflat.ravel()]
+    weight = 1.0 / vflat.sum(axis=1).clip(min=1)[pix]  # each pixel: the mean of its valid sub-normals
+    ns = n[vflat.ravel()]
+    colp, rowp = col.ravel()[pix], row.ravel()[pix]
+
+    def to_image(values, squared=False):
+        out = np.zeros((H * W, 3))
+        w = weight[:, None] ** 2 if squared else weight[:, None]
+        np.add.at(out, pix, values * w)
+        return (np.sqrt(out) if squared else out).reshape(H, W, 3)
+
+    E_sub = irradiance_at(shaded_env, ns, irradiance)
+    split_sub = np.zeros((ns.shape[0], 3))
+    for j, r in enumerate(rough):
+        for i, (_, f0, alb) in enumerate(mats):
+            m = (colp == j) & (rowp == i)
+            split_sub[m] = shade_split(chain, dfg_table, ns[m], r, E_sub[m], f0, alb, lights, lookup, sun_shading)
+    split = to_image(split_sub)
     t2 = time.perf_counter()
 
     from bake.resample.chain import build_chain
     from bake.products.specular import split_lights
 
-    lights = split_lights(env)
+    point_lights = split_lights(env)
     full = build_chain(env)
-    chains = (full, build_chain(lights[0]) if lights[0] is not env else full)
-    flat = np.arange(H * W).reshape(H, W)
+    chains = (full, build_chain(point_lights[0]) if point_lights[0] is not env else full)
+    brute_sub = np.zeros((ns.shape[0], 3))
+    noise_sub = np.zeros((ns.shape[0], 3))
+    # samples / K per sub-normal, but never so few that each half is a 1-2 point Hammersley set
+    per_sub = int(samples) if K == 1 else max(int(samples) // K, MIN_SUB_SAMPLES)
     for i, (_, f0, alb) in enumerate(mats):
-        m = mask & (row == i)
-        out, nz = brute_force(env, n[m], rough[col[m]], f0, alb, samples, pixel_ids=flat[m], lights=lights,
-                              chains=chains)
-        brute[m] = out
-        noise[m] = nz
+        m = rowp == i
+        out, nz = brute_force(env, ns[m], rough[colp[m]], f0, alb, per_sub, pixel_ids=pix[m] * K + sub[m],
+                              lights=point_lights, chains=chains)
+        brute_sub[m] = out
+        noise_sub[m] = nz
+    brute = to_image(brute_sub)
+    noise = to_image(noise_sub ** 2, squared=True)  # independent sub-estimates: errors add in quadrature
     t3 = time.perf_counter()
-    err, bands, bnoise = sphere_errors(split, brute, mask, col, row, columns, nov=nov, noise=noise)
+    n0 = sphere_grid(size, columns)[0]
+    err, bands, bnoise = sphere_errors(split, brute, mask, col, row, columns, nov=n0[..., 2], noise=noise)
+    E = irradiance_at(shaded_env, n0[mask], irradiance)
+    settings = {
+        "size": int(size), "columns": int(columns), "samples": int(samples), "supersample": int(supersample),
+        "samples_per_normal": int(per_sub),
+        "spec_size": int(chain.levels[0].width), "spec_quality": chain.quality, "spec_levels": len(chain.levels),
+        "mapping": chain.mapping, "dfg_size": int(dfg_table.shape[0]), "irradiance": irradiance,
+        "metal_f0": [float(x) for x in mats[0][1]], "dielectric_f0": DIELECTRIC_F0,
+        "albedo": [float(x) for x in mats[1][2]],
+        "camera": "orthographic, looking down -Z (v = +Z), +Y up, image x = +X",
+        "source": env.meta.get("source", ""),
+        "sun": sun, "lookup": lookup,
+    }
+    if sun == "extract":
+        settings["sun_shading"] = {
+            "specular": f"{sun_shading}: bake.analysis.arealights.sphere_representative_point (Karis 2013), a "
+                        "distant sphere of the light's angular radius, Schlick F at its half vector; r = 0: the mirror",
+            "diffuse": "exact horizon-clipped disk irradiance (bake.ingest.sun.disk_irradiance, Snyder 1996)"}
+        settings["lights"] = extraction.as_json(env.luma())["lights"]
+        settings["lights_refused"] = [r["reason"] for r in extraction.refused]
     return {
         "split": split,
         "brute": brute,
@@ -335,16 +503,8 @@ def render(env: EnvMap, size=DEFAULT_SIZE, columns=DEFAULT_COLUMNS, samples=SAMP
         "brute_noise": bnoise,
         "nov_bands": list(NOV_BANDS),
         "luma": env.luma(),  # the working space's luminance weights (auto_exposure)
-        "settings": {
-            "size": int(size), "columns": int(columns), "samples": int(samples),
-            "spec_size": int(chain.levels[0].width), "spec_quality": chain.quality, "spec_levels": len(chain.levels),
-            "mapping": chain.mapping, "dfg_size": int(dfg_table.shape[0]), "irradiance": irradiance,
-            "metal_f0": [float(x) for x in mats[0][1]], "dielectric_f0": DIELECTRIC_F0,
-            "albedo": [float(x) for x in mats[1][2]],
-            "camera": "orthographic, looking down -Z (v = +Z), +Y up, image x = +X",
-            "source": env.meta.get("source", ""),
-        },
-        "products": {"chain": chain, "dfg": dfg_table, "E": E},
+        "settings": settings,
+        "products": {"chain": chain, "dfg": dfg_table, "E": E, "lights": lights},
         "seconds": {"products": round(t1 - t0, 3), "split_sum": round(t2 - t1, 3), "brute_force": round(t3 - t2, 3)},
     }
 
@@ -393,9 +553,15 @@ def figure(result, exposure=None):
     fig = Figure(figsize=(pw + left + right, 3 * ph + 2 * gap + top + bottom), dpi=dpi)
     fw, fh = fig.get_size_inches()
     err = result["errors"]
+    sun_note = ""
+    if st.get("sun") == "extract":
+        k = len(st.get("lights", []))
+        sun_note = (f" + {k} extracted sun disk{'s' if k != 1 else ''}"
+                    if k else ", sun extract: no source found")
     titles = [f"split sum: {st['spec_size']}-cube GGX chain ({st['spec_levels']} levels, {st['mapping']}), "
-              f"DFG {st['dfg_size']}^2, {st['irradiance']} irradiance",
-              f"brute force: full BRDF, actual view, {st['samples']} samples/pixel/lobe",
+              f"DFG {st['dfg_size']}^2, {st['irradiance']} irradiance{sun_note}",
+              f"brute force: full BRDF, actual view, {st['samples']} samples/pixel/lobe, "
+              f"{st.get('supersample', 1)}x{st.get('supersample', 1)} normals/pixel",
               "|split - brute| / brute per pixel (0 .. 0.5)"]
     for k, img in enumerate((split, brute, diff)):
         y0 = bottom + (2 - k) * (ph + gap)

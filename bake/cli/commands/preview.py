@@ -4,7 +4,10 @@ products through the split sum, beside a brute-force rendering of the same spher
 OUT: .png (labelled: split sum | brute force | relative difference, tone mapped x 2^EV, clamp,
 sRGB) or .exr (linear radiance in float pixels, split sum | brute force side by side, no labels).
 `--json` prints the per-sphere errors and settings on stdout (or writes them to a file with
-`--json FILE`). Both renderings pass the one range policy of the writers first (--overrange):
+`--json FILE`). `--sun extract`: the split sum reads the products of the environment with its sun
+removed (bake/ingest/sun.py) and shades the sun as an analytic disk light (representative point
+for GGX, the exact disk irradiance for Lambert); the brute force still renders the original
+environment (the real disk). `--supersample K`: K x K normals per pixel in both renderings. Both renderings pass the one range policy of the writers first (--overrange):
 NaN is refused in either format, and +-inf in the EXR unless clamped.
 """
 
@@ -36,12 +39,21 @@ EXTS = (".png", ".exr")
               help="Mip <-> roughness mapping of the chain (and of its lod lookup).")
 @click.option("--irradiance", type=click.Choice(preview.IRRADIANCE), default="sh3", show_default=True,
               help="Diffuse term: SH3 with the automatic window, or the exact irradiance.")
+@click.option("--supersample", type=click.IntRange(1, 8), default=preview.SUPERSAMPLE, show_default=True,
+              help="Normals per pixel side (K x K per pixel in both renderings).")
+@click.option("--sun", type=click.Choice(preview.SUN_MODES), default="keep", show_default=True,
+              help="keep: the split sum reads the whole environment; extract: its sun as an analytic disk light "
+                   "(bake sun) and the residual's products.")
+@click.option("--sun-shading", type=click.Choice(preview.SUN_SHADINGS), default="representative_point",
+              show_default=True, help="How the split sum shades an extracted sun's GGX lobe.")
+@click.option("--lookup", type=click.Choice(preview.LOOKUPS), default="plain", show_default=True,
+              help="How the split sum reads the prefiltered chain (plain: L_pre(R, lod(r))).")
 @click.option("--json", "json_out", is_flag=False, flag_value="-", default=None, metavar="[FILE]",
               help="Per-sphere errors and settings as JSON: on stdout, or into FILE.")
 @overrange_option
 @input_options
-def command(src, out, size, columns, exposure, samples, spec_size, quality, mapping, irradiance, json_out, overrange,
-            from_layout, nonfinite, colorspace, working_space):
+def command(src, out, size, columns, exposure, samples, spec_size, quality, mapping, irradiance, supersample, sun,
+            sun_shading, lookup, json_out, overrange, from_layout, nonfinite, colorspace, working_space):
     """Preview spheres (roughness 0..1; metal, dielectric): split sum beside brute force."""
     from bake.fileio import check_writable, write_text
 
@@ -54,7 +66,8 @@ def command(src, out, size, columns, exposure, samples, spec_size, quality, mapp
         check_writable(json_out)
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     result = preview.render(env, size=size, columns=columns, samples=samples, spec_size=spec_size,
-                            spec_quality=quality, mapping=mapping, irradiance=irradiance)
+                            spec_quality=quality, mapping=mapping, irradiance=irradiance, supersample=supersample,
+                            sun=sun, sun_shading=sun_shading, lookup=lookup)
     from bake.writers.image import fit_pixels
 
     # .png: a tone-mapped preview (only NaN is refused); .exr: float pixels (preview.write)
@@ -72,5 +85,7 @@ def command(src, out, size, columns, exposure, samples, spec_size, quality, mapp
         write_text(json_out, json.dumps(doc, indent=1) + "\n")
     err = result["errors"]
     sec = result["seconds"]
-    click.echo(f"preview {columns}x2 spheres, {size} px: split vs brute mean error metal {err[0].mean():.3f}, "
+    lights = result["products"]["lights"]
+    what = f", sun extracted ({len(lights)} light{'s' if len(lights) != 1 else ''})" if sun == "extract" else ""
+    click.echo(f"preview {columns}x2 spheres, {size} px{what}: split vs brute mean error metal {err[0].mean():.3f}, "
                f"dielectric {err[1].mean():.3f} ({sum(sec.values()):.2f} s) -> {out}")

@@ -34,6 +34,17 @@ README and schema):
     tests/writers/test_engine_babylon.py.
   * `intensity` is always written (Babylon.js multiplies the SH by it unconditionally).
 
+Extracted suns (bake.ingest.sun) go beside the image-based light as KHR_lights_punctual directional
+lights (KhronosGroup/glTF extensions/2.0/Khronos/KHR_lights_punctual): a directional light shines
+along its node's local -Z, so the node's rotation takes +Z to the direction towards the sun d;
+`intensity` is in lux and `color` linear in [0, 1]: color = E / max(E), intensity = 683 lm/W x
+max(E) x the light's `intensity` scale, so color x intensity = 683 E per channel (luminance = the
+sun's illuminance in lux when the map's radiance is in W/(sr m^2); the image-based light's values
+are the same radiance x its own `intensity`: at intensity 1 it is 683 times dimmer than the sun in
+these units, so a viewer that reads the map as nits sets the image-based light's intensity to 683,
+or divides the sun's by 683; both numbers are kept in the light's extras). The angular radius
+(KHR_lights_punctual has none) is kept in extras too.
+
 RGBD (Babylon.js helperFunctions `toRGBD` / `fromRGBD`, rgbdMaxRange = 255, gamma 2.2):
     D = clamp(floor(max(255 / maxRGB, 1)) / 255, 0, 1);  stored = ((rgb * D)^(1/2.2), D)
     decoded = stored.rgb^2.2 / D        -> largest storable value 255
@@ -53,6 +64,8 @@ from bake.fileio import atomic_set
 from bake.writers.packing import TexelFormat, apply_range_policy, check_levels
 
 EXTENSION = "EXT_lights_image_based"
+PUNCTUAL = "KHR_lights_punctual"
+LUMINOUS_EFFICACY = 683.0  # lm / W, as bake.ingest.sun states it
 RGBD_MAX = 255.0  # Babylon.js rgbdMaxRange
 RGBD_GAMMA = 2.2  # Babylon.js LinearEncodePowerApprox
 # E'(x, y, z) = E(x, y, -z): the terms odd in z (l10 = z, l2-1 = yz, l21 = xz) change sign
@@ -151,12 +164,46 @@ def _light(n_levels, size, irradiance_sh, intensity, rotation, name, image_index
     }
 
 
+def rotation_z_to(d):
+    """Unit quaternion [x, y, z, w] rotating +Z onto the unit direction d (half-way form:
+    axis z x d, w = 1 + z.d, normalised; 180 degrees about X when d = -Z)."""
+    d = np.asarray(d, np.float64)
+    d = d / np.linalg.norm(d)
+    q = np.array([-d[1], d[0], 0.0, 1.0 + d[2]])
+    if q[3] < 1e-12:
+        return [1.0, 0.0, 0.0, 0.0]
+    return [float(v) for v in q / np.linalg.norm(q)]
+
+
+def punctual_sun(light, scale=1.0, name="sun"):
+    """(KHR_lights_punctual light, node) of an extracted sun (a bake.ingest.sun light or its JSON:
+    direction, illuminance, angular radius)."""
+    E = np.asarray(light.get("illuminance_rgb", light.get("illuminance")), np.float64)
+    d = np.asarray(light["direction"], np.float64)
+    radius = light.get("angular_radius_deg")
+    if radius is None:
+        radius = math.degrees(float(light["angular_radius"]))
+    if E.shape != (3,) or not np.all(np.isfinite(E)) or E.min() < 0 or not np.all(np.isfinite(d)) or not np.linalg.norm(d) > 0:
+        raise FormatError("sun", f"a sun needs a finite direction and illuminance >= 0 (got {d.tolist()}, {E.tolist()})")
+    peak = float(E.max())
+    colour = (E / peak).tolist() if peak > 0 else [1.0, 1.0, 1.0]
+    lux = LUMINOUS_EFFICACY * peak * float(scale)
+    out = {"type": "directional", "name": name, "color": [float(c) for c in colour], "intensity": lux,
+           "extras": {"bake": {"illuminance_rgb": [float(e) for e in E], "luminous_efficacy_lm_per_w": LUMINOUS_EFFICACY,
+                               "angular_radius_deg": float(radius), "direction_to_light": [float(x) for x in d],
+                               "intensity_in_map_units": peak * float(scale)}}}
+    node = {"name": name, "rotation": rotation_z_to(d), "extensions": {PUNCTUAL: {"light": None}}}
+    return out, node
+
+
 def write_gltf_ibl(path, specular_levels, irradiance_sh, *, intensity=1.0, rotation=(0.0, 0.0, 0.0, 1.0),
-                   name="bake image-based light", overrange="error", extras=None):
+                   name="bake image-based light", overrange="error", extras=None, suns=()):
     """Write an EXT_lights_image_based light. `specular_levels`: list (largest first) of
     (6, N, N, 3|4) float arrays, faces +X..-Z in the project's orientation, N a power of two;
     `irradiance_sh`: (9, 3) in the extension's convention (see module docstring).
-    .gltf writes `<stem>.m<mip>.f<face>.png` beside it; .glb embeds them. Returns the paths."""
+    .gltf writes `<stem>.m<mip>.f<face>.png` beside it; .glb embeds them. `suns`: extracted suns
+    (bake.ingest.sun), written as KHR_lights_punctual directional lights on nodes of the scene
+    (module docstring: their units). Returns the paths."""
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in (".gltf", ".glb"):
@@ -176,6 +223,17 @@ def write_gltf_ibl(path, specular_levels, irradiance_sh, *, intensity=1.0, rotat
     }
     if extras:
         doc["asset"]["extras"] = extras
+    if suns:
+        lights, nodes = [], []
+        for k, sun in enumerate(suns):
+            light, node = punctual_sun(sun, intensity, name="sun" if len(suns) == 1 else f"sun {k}")
+            node["extensions"][PUNCTUAL]["light"] = k
+            lights.append(light)
+            nodes.append(node)
+        doc["extensionsUsed"].append(PUNCTUAL)
+        doc["extensions"][PUNCTUAL] = {"lights": lights}
+        doc["nodes"] = nodes
+        doc["scenes"][0]["nodes"] = list(range(len(nodes)))
     files = {}
     if ext == ".gltf":
         doc["images"] = []

@@ -409,3 +409,30 @@ def test_cli_errors_are_one_line_and_leave_nothing(tmp_path, args, needle):
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert code != 0 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], err
     assert list(tmp_path.iterdir()) == []  # no JSON without its residual, no temporary
+
+
+# ---------------------------------------------------------------------------- glTF
+def test_gltf_sun_is_a_punctual_directional_light_beside_the_ibl(tmp_path):
+    from bake.writers.gltf import PUNCTUAL, write_gltf_ibl
+
+    c = unit(35.0, 30.0)
+    img = render([(c, SUN_RADIUS, SUN_RADIANCE * np.array([1.0, 0.9, 0.7]))])
+    ex = sun.extract(envmap(img))
+    light = ex.as_json(np.array([0.2126, 0.7152, 0.0722]))["lights"][0]
+    levels = [np.full((6, n, n, 3), 0.5, np.float32) for n in (16, 8, 4, 2, 1)]
+    out = tmp_path / "ibl.gltf"
+    write_gltf_ibl(out, levels, np.zeros((9, 3)), suns=[light])
+    doc = json.loads(out.read_text())
+    assert set(doc["extensionsUsed"]) == {"EXT_lights_image_based", PUNCTUAL}
+    (L,) = doc["extensions"][PUNCTUAL]["lights"]
+    (node,) = doc["nodes"]
+    assert doc["scenes"][0]["nodes"] == [0] and node["extensions"][PUNCTUAL]["light"] == 0
+    assert L["type"] == "directional" and max(L["color"]) == 1.0 and min(L["color"]) >= 0.0
+    # color x intensity = 683 lm/W x E per channel
+    assert np.allclose(np.array(L["color"]) * L["intensity"], 683.0 * np.array(light["illuminance_rgb"]), rtol=1e-12)
+    # the light shines along the node's -Z: its rotation takes +Z to the direction towards the sun
+    x, y, z, w = node["rotation"]
+    u = np.array([x, y, z])
+    zr = np.array([0.0, 0.0, 1.0])
+    zr = zr + 2.0 * np.cross(u, np.cross(u, zr) + w * zr)
+    assert angle_deg(zr, light["direction"]) < 1e-6

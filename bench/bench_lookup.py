@@ -98,12 +98,12 @@ def main():
     tables = {}
     print(f"fit: {a.size} x {a.size} cells, {len(lookup.FIT_ENVS)} procedural environments, {lookup.FRAMES} frames each, "
           f"chain {lookup.CHAIN_SIZE} {lookup.CHAIN_QUALITY} {lookup.MAPPING}")
-    print(f"{'taps':>4s} {'wall s':>8s} {'CPU s':>8s} {'prepare s':>10s} {'fit s':>7s} {'load':>5s} {'J plain':>8s} {'J fitted':>8s}")
+    print(f"{'taps':>4s} {'wall s':>8s} {'CPU s':>8s} {'prepare s':>10s} {'fit s':>7s} {'load':>5s} {'J plain':>8s} {'J fitted':>8s}  (median cell)")
     for taps in (1,) if a.quick else (1, 2):
         table, meta, stats, wall, cpu, load = timed_build(a.size, taps)
         tables[f"{taps}tap"] = table
         print(f"{taps:4d} {wall:8.2f} {cpu:8.2f} {meta['seconds']['prepare']:10.2f} {meta['seconds']['fit']:7.2f} {load:5.1f} "
-              f"{stats['plain_error'].mean():8.4f} {stats['fit_error'].mean():8.4f}")
+              f"{np.median(stats['plain_error']):8.4f} {np.median(stats['fit_error']):8.4f}")
     dfg_table, _ = dfg.build(size=preview.DFG_SIZE, kind="single")
     envs = REPORT_ENVS + ([] if a.quick else HELD_OUT)
     print()

@@ -244,7 +244,8 @@ def sweep_scene(name, size, folder, say=lambda msg: None):
                             "points: `sunlit`)" if name == "two_rooms" else "")),
            "lights": f"uniform sky {SKY:g} nits" + (f", sun {SUN_LUX:g} lux" if name == "two_rooms" else ""),
            "time": f"wall seconds of bake.products.probes.build.bake (every stage), best of {REPEATS[size]}",
-           "probes": f"{counts} probes at {SPACING} m; {POINTS[size]} points",
+           "probes": f"{counts} probes at {SPACING} m, {rows[0]['memory_bytes'] / 1e6:.2f} MB of textures (rgba16f SH "
+                     f"and irradiance, rg32f distance); {POINTS[size]} points" if rows else "",
            "settings": rows}
     if check is not None:
         rec["reference_check"] = check
@@ -289,6 +290,9 @@ def measure(envs, labels, size, draw, say):
             rec = sweep_scene(name, size, tmp, say)
             if name == "two_rooms":
                 rec["remedies"] = [{"remedy": k, **v} for k, v in remedies(tmp, size=size, say=say)]
+                rec["probes"] += "; leak remedies under the sky alone (report.json `remedies`), room B / room A " \
+                                 "within one spacing of the wall: " + ", ".join(
+                                     f"{r['remedy']} {r['leak_near']:.1e}" for r in rec["remedies"])
             rec["figures"] = [f"probes_{name}_error_time.png"]
             out.append((rec, {}))
     return out

@@ -3,7 +3,8 @@ cache folder copied between machines is reused when the CPU kind matches and reb
 error, when it does not (warp names CPU objects by a hash of the LLVM version, the target triple
 and the host's ISA features; bake/cli/commands/warmup.py)."""
 
-import dataclasses
+import functools
+import json
 import os
 import re
 import shutil
@@ -63,8 +64,13 @@ def test_a_copied_cache_is_reused_or_rebuilt(tmp_path):
     assert r.returncode == 0, r.stderr
     assert _objects(b) == built  # loaded as is
     shutil.copytree(a / "warp", c / "warp")
+    other = functools.partial(re.sub, r"\.cpu[0-9a-f]{8}\.o$", ".cpu0badc0de.o")
     for p in _objects(c):
-        (c / p).rename(c / re.sub(r"\.cpu[0-9a-f]{8}\.o$", ".cpu0badc0de.o", str(p)))
+        (c / p).rename(c / other(str(p)))
+    for manifest in c.rglob("bake-kernels.json"):  # as bake recorded the folders on that machine
+        doc = json.loads(manifest.read_text())
+        doc["modules"] = {m: {other(f): v for f, v in rec.items()} for m, rec in doc["modules"].items()}
+        manifest.write_text(json.dumps(doc))
     foreign = _objects(c)
     r = _run(c, argv, c / "work")
     assert r.returncode == 0 and "error" not in r.stderr, r.stderr

@@ -11,6 +11,11 @@ hand: a new product, layout or choice is warmed up without editing this file. A 
 cannot be built from settings alone (one that reads a scene or other files) is reported as
 skipped; its kernels compile on its first run.
 
+A complete warmup leaves a stamp (`bake-warmup.json` in the cache: a key over the code of the
+products, resampling and ingest (bake.codeversion), warp's version, the CPU's architecture and
+feature flags and the build list, and the module folders the builds loaded); a later warmup with
+the same key whose modules are all still there has nothing to do (--force runs it anyway).
+
 The builds run in PROCESSES worker processes (default: the usable cores), each with one kernel
 thread, spread so that different processes tend to compile different modules; two processes
 compiling the same module is safe (warp builds in a private folder and renames) but wasted.
@@ -61,7 +66,7 @@ def variants(product):
             choices += [(f.name, c) for c in m["choices"] if c != base.get(f.name)]
             base.setdefault(f.name, m["choices"][0])
         elif m["type"] == "integer" and f.name.endswith("size") and (base.get(f.name) or SIZE + 1) > SIZE:
-            base[f.name] = SIZE if f.name == "size" else 1
+            base[f.name] = SIZE
         elif m["required"] and f.name not in base:
             values = _array_values(m) if m["type"] in (None, "array") else None
             if not values:
@@ -123,7 +128,10 @@ def _build(job):
         err = None
     except Exception as exc:  # noqa: BLE001 - reported per build; the others still warm up
         err = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-    return i, time.perf_counter() - t0, err
+    from bake import runtime
+
+    loaded = sorted({os.path.basename(os.path.dirname(f)) for f in runtime.loaded_kernel_files()})
+    return i, time.perf_counter() - t0, err, loaded
 
 
 def _init_process():
@@ -140,7 +148,48 @@ def _modules(root):
         return set()
 
 
-def run(processes=None, log=None):
+STAMP = "bake-warmup.json"  # in warp's versioned cache folder: what the last complete warmup loaded
+
+
+def _machine():
+    """What the objects are built for, as far as a process can tell without compiling: the
+    architecture and the CPU's feature flags (warp compiles with -march=native)."""
+    import platform
+
+    flags = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            flags = next((ln.split(":", 1)[1] for ln in f if ln.startswith(("flags", "Features"))), "")
+    except OSError:
+        pass
+    return f"{platform.machine()} {' '.join(sorted(flags.split()))}"
+
+
+def _stamp_key(todo, skipped):
+    """The code of everything warmup builds, warp's version, the CPU kind and the build list."""
+    import hashlib
+
+    from bake.codeversion import code_version
+
+    doc = {"code": code_version(("bake.products", "bake.resample", "bake.ingest")), "machine": _machine(),
+           "builds": [[n, p, s] for n, p, s in todo], "skipped": skipped}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _warm_already(root, key):
+    """The modules of the last warmup with this key, when every one of them is still there."""
+    try:
+        with open(os.path.join(root, STAMP), encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("key") != key or not isinstance(doc.get("modules"), list):
+        return None
+    present = _modules(root)
+    return doc["modules"] if all(m in present for m in doc["modules"]) else None
+
+
+def run(processes=None, log=None, force=False):
     """Run every warmup build; -> summary dict (also what --json prints)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -151,21 +200,35 @@ def run(processes=None, log=None):
     root = wp.config.kernel_cache_dir
     before = _modules(root)
     todo, skipped = jobs()
+    key = _stamp_key(todo, skipped)
+    done_before = None if force else _warm_already(root, key)
+    if done_before is not None:
+        return {"cache": str(root), "builds": 0, "processes": 0, "seconds": 0.0, "modules": len(before),
+                "compiled": 0, "failed": [], "skipped": skipped, "warm": True}
     processes = max(1, processes or runtime.thread_count())
     t0 = time.perf_counter()
-    failed = []
+    failed, loaded = [], set()
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter each: no threads forked mid-state
     with ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_init_process) as pool:
-        for done, (i, seconds, err) in enumerate(pool.map(_build, enumerate(todo)), 1):
+        for done, (i, seconds, err, mods) in enumerate(pool.map(_build, enumerate(todo)), 1):
+            loaded.update(mods)
             name, p, src = todo[i]
             if err is not None:
                 failed.append({"product": name, "source": src, "settings": p, "error": err})
             if log is not None:
                 log(f"[{done}/{len(todo)}] {name} from {src or '-'}: {'failed: ' + err if err else f'{seconds:.2f} s'}")
     after = _modules(root)
+    if not failed:  # a later warmup with the same code, machine and list has nothing to do
+        from bake import fileio
+
+        try:
+            fileio.write_text(os.path.join(root, STAMP), json.dumps({"key": key, "modules": sorted(loaded)}, indent=1))
+        except OSError:  # a read-only cache: the next warmup runs the builds again
+            pass
     return {"cache": str(root), "builds": len(todo), "processes": processes,
             "seconds": round(time.perf_counter() - t0, 2), "modules": len(after),
-            "compiled": len(after - before), "failed": failed, "skipped": skipped}
+            "compiled": len(after - before), "loaded": len(loaded), "failed": failed, "skipped": skipped,
+            "warm": False}
 
 
 @click.command(name="warmup")
@@ -173,12 +236,17 @@ def run(processes=None, log=None):
               help="Worker processes (default: the usable cores, or $BAKE_THREADS).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--verbose", "-v", is_flag=True, help="One line per build on stderr.")
-def command(processes, as_json, verbose):
+@click.option("--force", is_flag=True, help="Run the builds even when the last warmup of this code on this "
+                                             "machine kind is complete.")
+def command(processes, as_json, verbose, force):
     """Compile every kernel bake builds into the kernel cache (for CI images and `make install`):
     every product in every layout and every choice, in parallel over the cores."""
-    summary = run(processes, log=(lambda line: click.echo(line, err=True)) if verbose else None)
+    summary = run(processes, log=(lambda line: click.echo(line, err=True)) if verbose else None, force=force)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
+    elif summary["warm"]:
+        click.echo(f"warmup: the kernel cache is warm for this code and machine kind ({summary['modules']} "
+                   f"module(s) in {summary['cache']}; --force runs the builds again)")
     else:
         click.echo(f"warmup: {summary['builds']} builds on {summary['processes']} process(es) in "
                    f"{summary['seconds']:.1f} s; {summary['compiled']} kernel module(s) compiled, "

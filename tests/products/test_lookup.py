@@ -369,3 +369,21 @@ def test_command_writes_what_a_config_run_writes(tmp_path, capsys):
     scheduler.run(cfg, cache=tmp_path / "products")
     for name in ("p.json", "p.glsl", "p.hlsl"):
         assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "cfg" / name).read_bytes(), name
+
+
+def test_light_frames_aim_the_mirror_direction_at_the_brightest_light():
+    fe = lk.FitEnv(lk.load_env("procedural:sky", size=128), "sky", chain_size=16)
+    alpha = 0.09
+    n, v = lk.light_frames(fe, [0.05, 0.5, 0.95], 8, alpha)
+    mu = np.sum(n * v, axis=1)
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0) and np.allclose(np.linalg.norm(v, axis=1), 1.0)
+    assert np.allclose(mu, np.repeat([0.05, 0.5, 0.95], 8))
+    R = 2.0 * mu[:, None] * n - v
+    light = fe.light_dirs[np.argmax(fe.light_power @ fe.env.luma())]
+    angle = np.arccos(np.clip(R @ light, -1.0, 1.0))
+    assert np.all(angle <= lk.LIGHT_SPREAD * alpha + 1e-9) and angle.max() > 0.5 * lk.LIGHT_SPREAD * alpha
+    # a row of an environment with lights uses them: its targets differ from a row without
+    with_sun = lk.fit_row_data([fe], 0.3, [0.3], n_frames=12)
+    without = lk.fit_row_data([fe], 0.3, [0.3], n_frames=12, sun_frames=0)
+    assert np.array_equal(with_sun.I[0, 0, : 3 * 4], without.I[0, 0, : 3 * 4])  # the first 4 frames are shared
+    assert with_sun.I[0, 0, 3 * 4:].sum() > 10.0 * without.I[0, 0, 3 * 4:].sum()  # the sun is in the lobe

@@ -77,6 +77,8 @@ FIT_ENVS = (
     "procedural:axes",
 )
 FRAMES = 24  # (normal, view) frames per environment and cell
+SUN_FRAMES = 8  # of which aimed at the brightest light, in an environment that has lights (light_frames)
+LIGHT_SPREAD = 1.5  # their mirror directions within LIGHT_SPREAD alpha radians of the light
 RULE_ORDER = 12  # target rule: RULE_ORDER^2 Gauss-Legendre nodes per segment (2 segments), see target_rule
 T_NODES = 21  # arc nodes t_m = (m / (T - 1))^2 of the tabulated chain reads
 DR_MAX = 0.2  # |dr| <= DR_MAX (roughness units): 1.4 levels of a 128 chain either way
@@ -507,8 +509,32 @@ def fit_row(row, taps):
     return np.concatenate([s * s, dr[:, None]], axis=1), row.error(pred), plain, iters
 
 
-def fit_row_data(fenvs, r, novs, n_frames=FRAMES, salt=0, mapping=MAPPING, order=RULE_ORDER):
-    """The Row of roughness r (one cell per n.v of `novs`): frames, targets, tabulated reads."""
+def light_frames(fenv, novs, count, alpha, salt=0):
+    """`count` frames per n.v of `novs` (M * count, 3) whose mirror direction R falls on the lobe
+    around the environment's brightest light l: R = l turned by up to LIGHT_SPREAD alpha radians
+    (a Fibonacci disk), n at theta_v = acos(n.v) from R about it, v = 2 (n.v) n - R. Uniform frames
+    would see a sun in a lobe of r = 0.3 about once in 100: these make the sun's highlight part of
+    the fit in proportion to what it weighs in a rendering's error."""
+    l = fenv.light_dirs[int(np.argmax(fenv.light_power @ fenv.env.luma()))]
+    k = np.arange(count, dtype=np.float64)
+    rho = LIGHT_SPREAD * alpha * np.sqrt((k + 0.5) / count)
+    phi = 2.0 * np.pi * np.mod(k / GOLDEN + 0.1 * salt, 1.0)
+    a, b = orthonormal_basis(l)
+    R = np.cos(rho)[:, None] * l + np.sin(rho)[:, None] * (np.cos(phi)[:, None] * a + np.sin(phi)[:, None] * b)
+    ta, tb = orthonormal_basis(R)
+    psi = 2.0 * np.pi * np.mod((k + 0.25 + 3.0 * salt) * math.sqrt(2.0), 1.0)
+    side = np.cos(psi)[:, None] * ta + np.sin(psi)[:, None] * tb
+    mu = np.repeat(np.asarray(novs, np.float64), count)[:, None]
+    Rm = np.tile(R, (len(novs), 1))
+    n = mu * Rm + np.sqrt(np.maximum(1.0 - mu * mu, 0.0)) * np.tile(side, (len(novs), 1))
+    return n, 2.0 * mu * n - Rm
+
+
+def fit_row_data(fenvs, r, novs, n_frames=FRAMES, salt=0, mapping=MAPPING, order=RULE_ORDER, sun_frames=None):
+    """The Row of roughness r (one cell per n.v of `novs`): frames, targets, tabulated reads. In an
+    environment with bright texels (split_lights), the last `sun_frames` (default SUN_FRAMES) frames
+    of every cell are light_frames."""
+    sun_frames = SUN_FRAMES if sun_frames is None else sun_frames
     alpha = roughness_to_alpha(r)
     levels = len(fenvs[0].levels)
     lo = float(lod_of(r - DR_MAX, levels, mapping))
@@ -520,15 +546,26 @@ def fit_row_data(fenvs, r, novs, n_frames=FRAMES, salt=0, mapping=MAPPING, order
     nrm = np.tile(n0, (M, 1))
     mu = np.repeat(np.asarray(novs, np.float64), n_frames)
     v, _, _ = view_vectors(nrm, np.tile(psi, M), mu)
-    R = 2.0 * mu[:, None] * nrm - v
-    arc = bent(R[:, None, :], nrm[:, None, :], np.broadcast_to(t_nodes, (R.shape[0], t_nodes.size)))  # (P, T, 3)
-    Cs, Is, albedo = [], [], None
     rule = target_directions(nrm, v, alpha, order)
+    Cs, Is, albedo = [], [], None
     for fe in fenvs:
         if len(fe.levels) != levels:
             raise ConfigError("chain", f"{fe.label}: {len(fe.levels)} levels (expected {levels}, like the first environment)")
-        I, E = exact_radiance(fe, nrm, v, alpha, order, rule)
+        n_e, v_e, rule_e = nrm, v, rule
+        S = min(sun_frames, n_frames) if len(fe.light_dirs) else 0
+        if S:  # the last S frames of every cell aim at the brightest light instead
+            n_s, v_s = light_frames(fe, novs, S, alpha, salt)
+            keep = np.tile(np.arange(n_frames) < n_frames - S, M)
+            n_e, v_e = nrm.copy(), v.copy()
+            n_e[~keep], v_e[~keep] = n_s, v_s
+            rule_s = target_directions(n_s, v_s, alpha, order)
+            rule_e = tuple(np.concatenate([a[keep], b]) for a, b in zip(rule, rule_s))
+            order_e = np.argsort(np.concatenate([np.flatnonzero(keep), np.flatnonzero(~keep)]), kind="stable")
+            rule_e = tuple(a[order_e] for a in rule_e)
+        I, E = exact_radiance(fe, n_e, v_e, alpha, order, rule_e)
         albedo = E.reshape(M, n_frames)[:, 0] if albedo is None else albedo
+        R = 2.0 * mu[:, None] * n_e - v_e
+        arc = bent(R[:, None, :], n_e[:, None, :], np.broadcast_to(t_nodes, (R.shape[0], t_nodes.size)))  # (P, T, 3)
         C = np.stack([_lookup(fe.levels[lv], fe.chain.layout, arc) for lv in range(lev0, lev1 + 1)], axis=2)
         Cs.append(C.reshape(M, n_frames, t_nodes.size, lev1 - lev0 + 1, 3))
         Is.append(I.reshape(M, n_frames, 3))

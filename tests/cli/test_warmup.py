@@ -76,3 +76,27 @@ def test_a_copied_cache_is_reused_or_rebuilt(tmp_path):
     assert r.returncode == 0 and "error" not in r.stderr, r.stderr
     assert _objects(c) >= foreign | built  # its own objects compiled, the foreign ones left alone
     assert (c / "work" / "out.exr").read_bytes() == (a / "work" / "out.exr").read_bytes()
+
+
+def test_a_stamp_with_the_same_key_and_every_module_present_means_warm(tmp_path):
+    from bake.cli.commands import warmup as W
+
+    for m in ("wp_a_1", "wp_b_2"):
+        (tmp_path / m).mkdir()
+    (tmp_path / W.STAMP).write_text(json.dumps({"key": "k1", "modules": ["wp_a_1", "wp_b_2"]}))
+    assert W._warm_already(str(tmp_path), "k1") == ["wp_a_1", "wp_b_2"]
+    assert W._warm_already(str(tmp_path), "k2") is None  # other code, machine or build list
+    (tmp_path / "wp_b_2").rmdir()  # a module removed (by bake's cache check, or by hand)
+    assert W._warm_already(str(tmp_path), "k1") is None
+    (tmp_path / W.STAMP).write_text("{not json")
+    assert W._warm_already(str(tmp_path), "k1") is None
+
+
+def test_the_stamp_key_changes_with_the_machine_and_the_builds(monkeypatch):
+    from bake.cli.commands import warmup as W
+
+    todo, skipped = W.jobs()
+    k = W._stamp_key(todo, skipped)
+    assert W._stamp_key(todo[:-1], skipped) != k
+    monkeypatch.setattr(W, "_machine", lambda: "other-arch avx9")
+    assert W._stamp_key(todo, skipped) != k

@@ -98,9 +98,14 @@ def test_cli_writes_the_set_and_the_textures_hold_the_probes(sphere_scene, tmp_p
 
 
 def test_dds_set_and_bad_input(sphere_scene, tmp_path):
-    r = run("probes", sphere_scene, tmp_path / "v.dds", "--spacing", "1", "--rays", "8")
+    r = run("probes", sphere_scene, tmp_path / "v.dds", "--spacing", "1", "--rays", "8", "--sh-order", "1")
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "v.sh.dds").read_bytes()[:4] == b"DDS "
+    head = (tmp_path / "v.sh.dds").read_bytes()[:148]
+    h, w, depth = struct.unpack_from("<3I", head, 12)[0], struct.unpack_from("<I", head, 16)[0], \
+        struct.unpack_from("<I", head, 24)[0]
+    nx, ny, nz = json.loads((tmp_path / "v.json").read_text())["grid"]["counts"]
+    assert head[:4] == b"DDS " and (w, h, depth) == (nx, ny, 4 * nz)  # SH L1: four coefficient slabs
+    assert struct.unpack_from("<I", head, 132)[0] == 4  # DX10 resourceDimension TEXTURE3D
     for args, what in (((tmp_path / "x.png",), "unknown probe-volume extension"),
                        ((tmp_path / "x.ktx2", "--spacing", "0"), "spacing"),
                        ((tmp_path / "x.ktx2", "--spacing", "0.001"), "max_probes"),

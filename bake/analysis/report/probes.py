@@ -31,6 +31,8 @@ Per setting (rays per probe and estimator):
                sqrt(mean (E - E_ref)^2) / mean E_ref (random normals face away from the light as
                often as toward it: a per-point relative error would divide by E ~ 0); mean_abs
                and bias likewise
+  sh_l1, octahedral   the same error read through the first 4 SH coefficients (an L1 volume) and
+               through the octahedral irradiance maps instead of SH L2
   sh_se        the bake's own error estimate (its error["values"]["sh_l2"]["mean"])
   leak_mean    (two_rooms) mean E over room B's points / mean E over room A's; exact: 0
   leak_near    the same over room B's points within one spacing of the wall
@@ -223,7 +225,10 @@ def sweep_scene(name, size, folder, say=lambda msg: None):
 
         secs, _ = best_of(once, REPEATS[size])
         baked = best["baked"]
-        err = errors(name, read_volume(baked), x, n, side, Eref, sunlit)
+        vol = read_volume(baked)
+        err = errors(name, vol, x, n, side, Eref, sunlit)
+        err["sh_l1"] = errors(name, vol, x, n, side, Eref, sunlit, sh_order=1)["value"]
+        err["octahedral"] = errors(name, vol, x, n, side, Eref, sunlit, source="octahedral")["value"]
         err["sh_se"] = baked.error["values"]["sh_l2"]["mean"]
         mem = texture_bytes({**baked.meta, "format": "rgba16f"})
         rows.append(setting("probes", f"rays={R}", {"rays": R, "spacing": SPACING}, err, secs, preset_of.get(R),

@@ -18,8 +18,9 @@ row j roughness r = (j + 0.5) / N, read bilinearly with clamp-to-edge at uv = (n
 (t, dr) or (t1, t2, dr).
 
 Target (what is fitted against). For a cell (r, mu = n.v), frames k = (n_k, v_k) with n_k.v_k = mu
-(spherical Fibonacci normals, each with its own view azimuth about n) over every environment e of the
-fitting set, the exact integral of the full GGX BRDF with F = 1:
+(spherical Fibonacci normals, each with its own view azimuth about n; in an environment with bright
+texels SUN_FRAMES of them aim the mirror direction at the brightest light, `light_frames`) over every
+environment e of the fitting set, the exact integral of the full GGX BRDF with F = 1:
 
     I_ek = int L_e(l) D(h) V(v, l) (n.l) dl       GGX D (Walter 2007), height-correlated Smith
                                                    V = G2 / (4 n.v n.l) (Heitz 2014 eq. 99)
@@ -40,8 +41,9 @@ through the same trilinear reads as a shader, tabulated once per cell along the 
 T_NODES nodes t_m = (m / (T - 1))^2 (interpolated with Catmull-Rom in s = sqrt(t)) and exactly
 linear between levels. REG keeps the lookup at R (p = 0) where J is flat (n.v -> 1: R = N).
 
-Optimiser: a grid search over the arc nodes x DR_GRID offsets, then Nelder-Mead (Nelder & Mead 1965,
-scipy's, coefficients 1, 2, 0.5, 0.5 as in the LTC fitter) from the best grid point, per cell.
+Optimiser: a grid search over the arc nodes x DR_GRID offsets, then Nelder-Mead (Nelder & Mead 1965)
+from the best grid point, per cell: the LTC fitter's (kernels/ltc_fit.py: coefficients 1, 2, 0.5,
+0.5, its stop rule) in float64 numpy, the cells of a roughness row in lockstep (`nelder_mead`).
 Cells are independent; everything is float64 numpy, so the table is bit-identical for any thread
 count of the warp lookups (each lookup is one thread's).
 """

@@ -280,6 +280,22 @@ def unavailable():
 def get(name, where=None):
     from bake.errors import BakeError
 
+    # A product's own package first: a command needs one product, and registry() imports every
+    # one of them (0.38 s CPU of a whole `bake convert` process against 0.01 s for its own).
+    own = None
+    if isinstance(name, str) and name.isidentifier():
+        spec = importlib.util.find_spec(f"{__name__}.{name}")
+        try:
+            if spec is not None and spec.submodule_search_locations is not None:
+                mod = importlib.import_module(f"{__name__}.{name}")
+                own = getattr(mod, "PRODUCT", None)
+                if own is None and importlib.util.find_spec(f"{mod.__name__}.product") is not None:
+                    mod = importlib.import_module(f"{mod.__name__}.product")
+                    own = getattr(mod, "PRODUCT", None)
+        except ImportError:  # registry() names it as unavailable
+            own = None
+        if own is not None and _check(mod.__name__, own).name == name:
+            return own
     products = registry()
     if name not in products:
         raise BakeError(where or name, f"unknown product kind {name!r} (expected one of: {', '.join(products)})")

@@ -25,8 +25,12 @@ after the shader's early return (outside the spheres) read wrong values on rim p
 quad neighbour is outside (implicit derivatives in non-uniform control flow are undefined, GLSL
 ES 3.00 sec. 8.9): the page reads it with textureLod(.., 0).
 
-One page run, ~8 s; the file ~15 s. Skipped when chromium, node or the validators' node_modules
-are missing, failed instead under BAKE_REQUIRE_VALIDATORS=1 (test_engine_renders' fixture).
+Also Babylon's own PBRMaterial on sphere meshes (a looser bound, the differences named below).
+
+Two page runs (the ShaderMaterial grid with the cube read back; the PBRMaterial grid in two
+modes): the file takes 19 s + the PBR run (~8 s) on a quiet machine, 47 s measured at load
+average 19. Skipped when chromium, node or the validators' node_modules are missing, failed
+instead under BAKE_REQUIRE_VALIDATORS=1 (test_engine_renders' fixture, imported).
 """
 
 import dataclasses
@@ -98,7 +102,10 @@ def babylon_setup(tmp_path_factory):
     wrong = {  # negative controls: bake's filament lod mapping; the SH evaluated z-mirrored
         "filament lod": preview.split_sum(dataclasses.replace(held, mapping="filament"), table, E, CELL, COLUMNS),
         "z-mirrored SH": preview.split_sum(held, table, E_of(n[mask] * [1.0, 1.0, -1.0]), CELL, COLUMNS)}
-    return d, split, wrong, mask, col, row, light
+    # for the PBRMaterial spheres: Babylon's metallic-workflow diffuse, albedo x (1 - 0.04)
+    pbr_ref = preview.split_sum(held, table, E, CELL, COLUMNS,
+                                albedo=np.asarray(preview.DIELECTRIC_ALBEDO) * (1 - preview.DIELECTRIC_F0))
+    return d, split, wrong, mask, col, row, pbr_ref, light
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +155,7 @@ def test_babylon_cube_holds_bakes_texels(babylon_render, babylon_setup):
 
 
 def test_babylon_spheres_match_bakes_split_sum(babylon_render, babylon_setup):
-    _, split, wrong, mask, col, row, _ = babylon_setup
+    _, split, wrong, mask, col, row, _, _ = babylon_setup
     _, img = babylon_render
     assert not img[~mask].any(), "pixels outside the spheres"
     rel = sphere_rms(img, split, mask, col, row)
@@ -161,7 +168,7 @@ def test_babylon_comparison_sees_a_mistake(babylon_render, babylon_setup, mistak
     """Negative controls: the same render against bake's split sum read with the filament lod
     mapping (the metal spheres between levels differ), and against E evaluated at (x, y, -z)
     (what Babylon did with the unmirrored coefficients: every dielectric sphere differs)."""
-    _, _, wrong, mask, col, row, _ = babylon_setup
+    _, _, wrong, mask, col, row, _, _ = babylon_setup
     _, img = babylon_render
     bad = sphere_rms(img, wrong[mistake], mask, col, row)
     print(mistake, "\n", np.round(bad, 4))
@@ -169,3 +176,53 @@ def test_babylon_comparison_sees_a_mistake(babylon_render, babylon_setup, mistak
         assert (bad > TOL).sum() >= 4, np.round(bad, 4)
     else:
         assert (bad[1] > 10 * TOL).all(), np.round(bad, 4)
+
+
+# ------------------------------------------------------------------------------ Babylon's PBRMaterial
+# The same grid as sphere meshes with Babylon's own PBRMaterial (babylon_spheres.html?pbr=...):
+# what a Babylon user gets from bake's file. With the loader's settings ("babylon") Babylon's IBL
+# is not a split sum: the loader's cube keeps gammaSpace = true, so the PBR shader applies
+# pow(x, 2.2) to the (linear) radiance (GAMMAREFLECTION), it mixes the radiance with the SH
+# irradiance by alphaG (MIX_IBL_RADIANCE_WITH_IRRADIANCE) and reads lod = log2(size alpha) x
+# lodGenerationScale. With those three undone ("gamma,mix,lod") what remains is Babylon's BRDF LUT
+# (its own table, not bake's DFG), its dielectric diffuse, base colour x (1 - 0.04)
+# (pbrBlockReflectivity: modelled in the reference below), and the 96-segment mesh's interpolated
+# normals (the mirror sphere's colour edges move by a pixel; the mesh also misses 96 rim pixels
+# of the grid, left out). Measured per sphere (relative RMS, metal row / dielectric row):
+# "gamma,mix,lod" <= 3.7 % / 4.5 % (largest: metal r = 1, the LUT, mean -2.7 %; dielectric r = 0,
+# the mirror's edges); bound 6 %. With the loader's settings up to 56 % / 15 %.
+PBR_TOL = 0.06
+PBR_UNDONE = "gamma,mix,lod"
+
+
+@pytest.fixture(scope="module")
+def babylon_pbr(babylon_setup):
+    d = babylon_setup[0]
+    res = run_page("babylon_spheres.html", d, f"file=spheres.gltf&pbr=babylon|{PBR_UNDONE}")["results"]
+    return {mode: (r, np.array(r["rgb"]).reshape(r["h"], r["w"], 3)[::-1]) for mode, r in res.items()}
+
+
+def test_babylon_pbr_spheres_near_bakes_split_sum(babylon_pbr, babylon_setup):
+    _, _, _, mask, col, row, ref, _ = babylon_setup
+    r, img = babylon_pbr[PBR_UNDONE]
+    assert r["gl_error"] == 0 and not img[~mask].any()
+    covered = mask & (img.sum(-1) > 0)
+    assert covered.sum() >= mask.sum() - 12 * 10, "the sphere meshes miss more than the rim"
+    rel = sphere_rms(np.where(covered[..., None], img, 0), np.where(covered[..., None], ref, 0), covered, col, row)
+    print(f"PBRMaterial ({PBR_UNDONE} undone) vs bake's split sum\n", np.round(rel, 4))
+    assert (rel <= PBR_TOL).all(), np.round(rel, 4)
+
+
+def test_babylon_pbr_with_the_loaders_settings_is_not_a_split_sum(babylon_pbr, babylon_setup):
+    """Pinned: with the glTF loader's texture as it is, Babylon's PBR reads the radiance through
+    pow(2.2) and mixes it with the irradiance (its defines say so), and the metal spheres with
+    r > 0 are off by more than the bound. A change in Babylon (the loader setting gammaSpace =
+    false, say) shows up here, and docs/writers.md's advice to Babylon users must follow it."""
+    _, _, _, mask, col, row, ref, _ = babylon_setup
+    r, img = babylon_pbr["babylon"]
+    assert r["loader"] == {"gammaSpace": True, "linearSpecularLOD": False}, r["loader"]
+    assert {"#define GAMMAREFLECTION", "#define MIX_IBL_RADIANCE_WITH_IRRADIANCE"} <= set(r["defines"])
+    covered = mask & (img.sum(-1) > 0)
+    rel = sphere_rms(np.where(covered[..., None], img, 0), np.where(covered[..., None], ref, 0), covered, col, row)
+    print("PBRMaterial with the loader's settings vs bake's split sum\n", np.round(rel, 4))
+    assert (rel[0, 1:] > PBR_TOL).all(), np.round(rel, 4)

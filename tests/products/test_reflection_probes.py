@@ -362,11 +362,22 @@ def test_planner_wants_probes_only_for_specular_materials(tmp_path):
     assert P.plan_scene(sc, {"gltf": "c.gltf"}, "sky", True)[0] is True
 
 
-def test_bit_identical_whatever_the_thread_count(closed_box, monkeypatch):
+def test_bit_identical_whatever_the_thread_count(tmp_path, monkeypatch):
+    b = Builder()  # every estimator: Lambert with a bounce, GGX direct and indirect, emission
+    white = b.add_material("white", base_color=(0.8, 0.7, 0.6), roughness=1.0, specular=0.5)
+    metal = b.add_material("metal", base_color=(0.9, 0.8, 0.7), metallic=1.0, roughness=0.3)
+    lamp = b.add_material("lamp", base_color=(0.0,) * 3, specular=0.0, emissive=(1.0, 1.0, 1.0), emissive_strength=LE)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True, skip=("+y", "-y"))
+    b.add_mesh("walls", p, f, normals=n, material=white)
+    p, f, n = quad_grid([-1, 0, -1], [0, 0, 2], [2, 0, 0])
+    b.add_mesh("floor", p, f, normals=n, material=metal)
+    p, f, n = quad_grid([-1, 2, -1], [2, 0, 0], [0, 0, 2])
+    b.add_mesh("ceiling", p, f, normals=n, material=lamp)
+    path = b.write(tmp_path / "glossy.gltf")
     out = []
     for threads in ("1", "2"):
         monkeypatch.setenv("BAKE_THREADS", threads)
-        arrays, meta, _ = build(closed_box, size=8, samples=16, supersample=2, bounces=1)
+        arrays, meta, _ = build(path, size=8, samples=16, supersample=2, bounces=1)
         out.append(arrays)
     assert sorted(out[0]) == sorted(out[1])
     for k in out[0]:
@@ -478,3 +489,78 @@ def test_an_emissive_ceiling_on_a_glossy_floor_matches_the_area_quadrature(tmp_p
     # 0.96 (1024) and 0.88 (4096): the stated error is the right size for i.i.d. samples
     # (the rect light, Urena's solid-angle sampler: 0.40 % at 256)
     assert np.sqrt(np.mean((cap.reshape(-1) / ref - 1) ** 2)) < 0.02
+
+
+def test_with_a_bounce_a_glossy_floor_mirrors_the_lit_walls(tmp_path):
+    """Metal floor (roughness 0.3, F0 = 1), white Lambertian walls (albedo 0.8), the 10-nit ceiling,
+    bounces = 1: the floor shows int F D V (n.l) L dl over the ceiling (L_e) and over the walls
+    (L = 0.8 / pi E_wall, E_wall the ceiling's contour-integral irradiance: bounces - 1 = 0 at the
+    walls), both by area quadrature (walls 120^2 cells each, ceiling 200^2: within 0.23 % of 240 /
+    400, at the 10 distinct texels of the -Y face's 8-fold symmetry).
+
+    Statistics: the walls' E is estimated with INDIRECT_SAMPLES area samples of the emitter, whose
+    variance is unbounded at wall points touching the emitter's edge (the 1/r^2 of area sampling):
+    the estimate is unbiased but heavy-tailed (seeds 0-3, Sobol, 256 samples: RMS rel. 5.9, 5.4,
+    53, 5.6 % -- seed 2 has one 4x firefly, inside its own stated error; medians 2.4, 2.3, 2.8,
+    1.9 %, every texel within 4 stated sigma). So the measures are robust ones."""
+    from bake.products.reflection_probes import capture as Cap
+
+    b = Builder()
+    white = b.add_material("white", base_color=(0.8,) * 3, metallic=0.0, roughness=1.0, specular=0.0)
+    metal = b.add_material("metal", base_color=(1.0, 1.0, 1.0), metallic=1.0, roughness=0.3)
+    lamp = b.add_material("lamp", base_color=(0.0,) * 3, specular=0.0, emissive=(1.0, 1.0, 1.0), emissive_strength=LE)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True, skip=("+y", "-y"))
+    b.add_mesh("walls", p, f, normals=n, material=white)
+    p, f, n = quad_grid([-1, 0, -1], [0, 0, 2], [2, 0, 0])
+    b.add_mesh("floor", p, f, normals=n, material=metal)
+    p, f, n = quad_grid([-1, 2, -1], [2, 0, 0], [0, 0, 2])
+    b.add_mesh("ceiling", p, f, normals=n, material=lamp)
+    path = b.write(tmp_path / "mirror.gltf")
+    n_ = 8
+    arrays, _, _ = build(path, size=n_, samples=256, points=[[0.0, 1.0, 0.0]], bounces=1)
+    cap = arrays["capture.0"][3, ..., 0].astype(np.float64).reshape(-1)
+    err = arrays["error.0"][3, ..., 0].astype(np.float64).reshape(-1)
+    d = unit_dirs(n_).reshape(6, n_, n_, 3)[3].reshape(-1, 3)
+    y = np.array([0.0, 1.0, 0.0]) + (1.0 / -d[:, 1])[:, None] * d
+    _, first, inverse = np.unique(np.round(np.sort(np.abs(y[:, [0, 2]]), axis=1), 9), axis=0, return_index=True,
+                                  return_inverse=True)
+    g, gc = 120, 200
+    c = -1 + (np.arange(g) + 0.5) * 2.0 / g
+    U, W = np.meshgrid(c, c + 1.0, indexing="ij")  # along the wall, and height in [0, 2]
+    u, h = U.ravel(), W.ravel()
+    Q, NQ = [], []
+    for axis, sign in ((0, 1), (0, -1), (2, 1), (2, -1)):
+        q = np.zeros((len(u), 3))
+        q[:, axis], q[:, 2 - axis], q[:, 1] = sign, u, h
+        nrm = np.zeros(3)
+        nrm[axis] = -sign  # inward
+        Q.append(q)
+        NQ.append(np.broadcast_to(nrm, q.shape))
+    Q, NQ = np.concatenate(Q), np.concatenate(NQ)
+    ceiling = np.array([[-1, 2, -1], [1, 2, -1], [1, 2, 1], [-1, 2, 1]], np.float64)
+    Lw = 0.8 / np.pi * lambert_polygon_irradiance(Q, NQ, ceiling, LE)  # the walls' radiance
+    c2 = -1 + (np.arange(gc) + 0.5) * 2.0 / gc
+    X, Z = np.meshgrid(c2, c2, indexing="ij")
+    A = np.stack([X.ravel(), np.full(X.size, 2.0), Z.ravel()], -1)
+    ref_u = []
+    for k in first:
+        to = A - y[k]
+        r2 = (to * to).sum(1)
+        l = to / np.sqrt(r2)[:, None]
+        direct = (ggx_f_cos(l, np.broadcast_to(-d[k], l.shape), 0.09, 1.0) * LE * l[:, 1] / r2).sum() * (2.0 / gc) ** 2
+        to = Q - y[k]
+        r2 = (to * to).sum(1)
+        l = to / np.sqrt(r2)[:, None]
+        cos_w = np.maximum(-(l * NQ).sum(1), 0.0)
+        wall = (ggx_f_cos(l, np.broadcast_to(-d[k], l.shape), 0.09, 1.0) * Lw * cos_w / r2).sum() * (2.0 / g) ** 2
+        ref_u.append((direct, wall))
+    ref_u = np.array(ref_u)
+    ref = ref_u.sum(1)[inverse.ravel()]
+    assert ref_u[:, 1].sum() > 0.25 * ref_u.sum()  # the walls' reflection is a large part of what the floor shows
+    rel = cap / ref - 1
+    assert np.median(np.abs(rel)) < 0.04
+    assert np.mean(np.abs(cap - ref) <= 4 * err + 5e-3 * ref) >= 0.9
+    # without the bounce the lobe sees the ceiling alone: the walls' share is missing
+    direct = build(path, size=n_, samples=64, points=[[0.0, 1.0, 0.0]])[0]["capture.0"][3, ..., 0].reshape(-1)
+    assert np.median(direct / ref_u[:, 0][inverse.ravel()] - 1) == pytest.approx(0.0, abs=0.03)
+    assert Cap.INDIRECT_SAMPLES >= 2  # the least that gives the walls' E a standard error

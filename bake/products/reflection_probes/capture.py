@@ -26,7 +26,7 @@ the diffuse part be the irradiance E of the lightmap integrator). E(y) comes fro
 bake.scene.lighting.gather (environment importance sampling + MIS, every light with shadows,
 emissive triangles, the configured diffuse bounces, Sobol), exactly as a lightmap texel's; a back
 face of a single-sided material shows 0 (the ray is inside geometry). The GGX lobe sees direct
-light only (the bounces are diffuse): per point and sample,
+light, and with bounces > 0 the diffuse light of the surfaces it reflects: per point and sample,
 
   brdf     a visible normal h ~ D_v (Heitz 2018; bake.brdf.ggx_vndf_sample), l = reflect(-v, h),
            weight F G2/G1; the ray l escapes -> environment radiance, or hits an emissive face ->
@@ -35,7 +35,11 @@ light only (the bounces are diffuse): per point and sample,
   emissive an emissive triangle by area x luminance, a point uniform on it (lighting.Emissive's
            distribution, with the triangle's index for the MIS pdf),
   lights   each area light and sun disk by its own sampler (LightSource.sample), each delta light
-           evaluated once (no MIS: they are not in the ray tracer's geometry).
+           evaluated once (no MIS: they are not in the ray tracer's geometry);
+  indirect with bounces > 0: visible normals again (their own stream, brdf / INDIRECT_SHARE of
+           them), the diffuse radiance (1 - metallic) base / pi E of the surface each ray meets, E
+           from the integrator with bounces - 1 (`ggx_indirect`): the glossy floor mirrors the lit
+           walls. Glossy-to-glossy paths (a mirror in a mirror) stay out.
 
 Shadow rays start at the pushed point (bake.products.lightmap.build.scene_offset, the push the
 lightmap's gather uses) and stop SHADOW_EPSILON short of a light point. Random numbers: the
@@ -56,7 +60,9 @@ ALPHA_MIN = 1.0e-3  # GGX width floor: a mirror (roughness 0) keeps a finite D f
 SAMPLE_BLOCK = 16  # GGX samples per block (bounds the (points, samples, 3) temporaries)
 POINT_BLOCK = 1 << 14  # hit points per block of the GGX estimator
 # stream kinds of the GGX estimator: above the integrator's (lighting.S_ENV .. S_BOUNCE = 1 .. 6)
-S_SPEC_BRDF, S_SPEC_ENV, S_SPEC_EMISSIVE, S_SPEC_LIGHT = 40, 41, 42, 43
+S_SPEC_BRDF, S_SPEC_ENV, S_SPEC_EMISSIVE, S_SPEC_LIGHT, S_SPEC_INDIRECT = 40, 41, 42, 43, 44
+INDIRECT_SAMPLES = 4  # per estimator of the irradiance at a lobe ray's hit (bounces > 0): the least with an error
+INDIRECT_SHARE = 4  # the lobe's indirect rays per point: the brdf count / INDIRECT_SHARE (at least 2)
 DIELECTRIC_F0 = 0.04  # glTF 2.0: ior 1.5
 
 
@@ -360,6 +366,71 @@ def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
     return mean, var, vis.rays
 
 
+def ggx_indirect(sh, tracer, y, n, ng, v, prim, keys, count, rng, *, bounces, seed, sampler):
+    """The GGX lobe's view of the scene's diffuse light (bounces > 0): (mean (k, 3), variance of the
+    mean (k, 3), rays). Per point `count` visible normals h ~ D_v (stream S_SPEC_INDIRECT), l =
+    reflect(-v, h), weight F G2/G1; where l meets a front face (or a double-sided back face) at
+    y2, the estimate is weight x (1 - metallic) base / pi E(y2), E from the lightmap integrator
+    with bounces - 1 and INDIRECT_SAMPLES per estimator (keys of their own: the point's key and the
+    sample index). The only strategy for this light (surfaces are not sampled as lights), so no MIS
+    weight; the emission of what l meets is the direct strategies' (ggx_direct), never counted here."""
+    k = len(y)
+    mean, var = np.zeros((k, 3)), np.zeros((k, 3))
+    if count < 1 or not k:
+        return mean, var, 0
+    base, metal, spec = sh.base[prim], sh.metallic[prim], sh.specular[prim]
+    alpha = np.maximum(sh.roughness[prim] ** 2, ALPHA_MIN)
+    t, b = orthonormal_basis(n)
+    o = sh.offset(y, ng)
+    nov = np.maximum(Lt._dot(n, v), 1e-8)
+    vl = np.stack([Lt._dot(v, t), Lt._dot(v, b), nov], axis=-1)
+    S1, S2 = np.zeros((k, 3)), np.zeros((k, 3))
+    rays = 0
+    second = Lt.Samples(*(INDIRECT_SAMPLES,) * 6)
+    for lo in range(0, count, SAMPLE_BLOCK):
+        hi = min(lo + SAMPLE_BLOCK, count)
+        ids = np.arange(lo, hi, dtype=np.uint64)
+        u0, u1 = rng(keys[:, None], ids[None, :], Lt.stream(S_SPEC_INDIRECT))
+        hl = ggx_vndf_sample(np.broadcast_to(vl[:, None], u0.shape + (3,)), alpha[:, None], u0, u1)
+        h = Lt.local_to_world(hl, t[:, None], b[:, None], n[:, None])
+        voh = Lt._dot(v[:, None], h)
+        w = Lt._normalize(2.0 * voh[..., None] * h - v[:, None])
+        nol = Lt._dot(w, n[:, None])
+        ok = (nol > 0) & (Lt._dot(w, ng[:, None]) > 0) & (voh > 0)
+        F = fresnel(base[:, None], metal[:, None], spec[:, None], np.maximum(voh, 0.0))
+        wt = F * ggx_g2_over_g1(nov[:, None], np.maximum(nol, 1e-8), alpha[:, None])[..., None]
+        est = np.zeros(w.shape)
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            hits = tracer.intersect(np.broadcast_to(o[:, None], w.shape).reshape(-1, 3)[idx], w.reshape(-1, 3)[idx])
+            rays += len(idx)
+            p2 = np.asarray(hits.prim, np.int64)
+            front = np.asarray(hits.front, bool)
+            seen = (p2 >= 0) & (front | sh.double_sided[np.maximum(p2, 0)]) & (sh.albedo[np.maximum(p2, 0)] > 0).any(-1)
+            j = np.flatnonzero(seen)
+            if len(j):
+                sub = type(hits)(*(np.asarray(a)[j] for a in (hits.t, hits.prim, hits.u, hits.v, hits.ng, hits.front)))
+                y2 = tracer.points(sub)
+                ng2 = np.asarray(sub.ng, np.float64)
+                ng2 = np.where(np.asarray(sub.front, bool)[:, None], ng2, -ng2)
+                n2 = sh.shading_normal(p2[j], np.asarray(sub.u, np.float64), np.asarray(sub.v, np.float64), ng2)
+                flat = idx[j]
+                point, sample = np.divmod(flat, hi - lo)
+                key2 = (keys[point].astype(np.uint64) << np.uint64(20)) | (ids[sample] & np.uint64(0xFFFFF))
+                key2 = key2 | np.uint64(1 << 62)  # apart from every camera ray's key
+                g = Lt.gather(Lt.surface_points(y2, n2, ng=ng2, keys=key2, where="reflection probe lobe hits"), tracer,
+                              bases=("irradiance",), environment=sh.env, lights=sh.scene_lights, emissive=sh.emissive,
+                              samples=second, bounces=bounces - 1, albedo=sh.albedo_of if bounces > 1 else None,
+                              offset=sh.offset, seed=seed, sampler=sampler)
+                rays += sum(g.stats["rays"].values())
+                est.reshape(-1, 3)[flat] = wt.reshape(-1, 3)[flat] * sh.albedo[p2[j]] * INV_PI * g.irradiance.value
+        S1 += Lt._scan_sum(est, 1)
+        S2 += Lt._scan_sum(est * est, 1)
+    mean = S1 / count
+    var = np.maximum(S2 - S1 * S1 / count, 0.0) / (count * max(count - 1, 1))
+    return mean, var, rays
+
+
 def _shadow(vis, src, y, o, w, dist, mask):
     """Visibility of light samples from y along w (dist: to the light point, inf for a direction)."""
     finite = np.isfinite(dist)
@@ -433,6 +504,13 @@ def radiance(sh, tracer, origin, dirs, keys, *, samples, bounces=0, seed=0, samp
             value[idx[s]] += m
             var[idx[s]] += e2
             spec_rays += r
+            if bounces > 0:
+                m, e2, r = ggx_indirect(sh, tracer, y[s], n[s], ng[s], v[s], p[s], keys[idx][s],
+                                        max(2, samples.surface // INDIRECT_SHARE), rng, bounces=bounces, seed=seed,
+                                        sampler=sampler)
+                value[idx[s]] += m
+                var[idx[s]] += e2
+                spec_rays += r
         stats["specular_rays"] = spec_rays
     return value, np.sqrt(var), stats
 

@@ -58,6 +58,9 @@ SPACING = 0.5
 REFERENCE_SAMPLES = {"small": 2048, "full": 8192}
 POINTS = {"small": 300, "full": 1500}
 RAYS = {"small": [32, 128, 512], "full": [32, 64, 128, 256, 512, 1024, 2048]}
+# the two rooms' small ladder stops at 128: its 512-ray bake is the section's longest (12-18 s on
+# a shared 2-core machine) and its error is the sun beam's at every count (docs/probes.md)
+RAYS_TWO_ROOMS = {"small": [16, 32, 128], "full": RAYS["full"]}
 SCENES = ("plane", "sphere_on_plane", "two_rooms")
 # the two-room box whose probe layers straddle the shared wall: x = -0.25 and +0.25 (12 layers
 # from -2.75 to 2.75), the classic leak (trilinear weights across the wall)
@@ -210,7 +213,7 @@ def sweep_scene(name, size, folder, say=lambda msg: None):
     ref_rel = float(np.sqrt(np.mean(Eref_se ** 2)) / Eref.mean())
     preset_of = {v: k for k, v in RAYS_BY_QUALITY.items()}
     rows = []
-    for R in RAYS[size]:
+    for R in (RAYS_TWO_ROOMS if name == "two_rooms" else RAYS)[size]:
         say(f"probes: {name}, rays={R}")
         s = settings_for(name, path, R)
         best = {}

@@ -172,8 +172,11 @@ def _validators_ready():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _validators_ready(), reason="validators not set up (run .ci/validators.sh)")
+@pytest.mark.skipif(not _validators_ready() and os.environ.get("BAKE_REQUIRE_VALIDATORS") != "1",
+                    reason="validators not set up (run .ci/validators.sh)")
 def test_the_shared_validators_read_the_cube_array_and_the_gltf_copy(room, tmp_path, capsys):
+    # as tests/writers/test_validators.py: CI (BAKE_REQUIRE_VALIDATORS=1) fails instead of skipping
+    assert _validators_ready(), f"BAKE_REQUIRE_VALIDATORS=1 but the validators are not set up ({HOME}, {VALIDATORS})"
     out = tmp_path / "o"
     out.mkdir()
     code, _, err = run(["reflection-probes", room, str(out / "p.ktx2"), *FAST, "--point", "0,1,0", "--point",

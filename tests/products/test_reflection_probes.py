@@ -564,3 +564,14 @@ def test_with_a_bounce_a_glossy_floor_mirrors_the_lit_walls(tmp_path):
     direct = build(path, size=n_, samples=64, points=[[0.0, 1.0, 0.0]])[0]["capture.0"][3, ..., 0].reshape(-1)
     assert np.median(direct / ref_u[:, 0][inverse.ravel()] - 1) == pytest.approx(0.0, abs=0.03)
     assert Cap.INDIRECT_SAMPLES >= 2  # the least that gives the walls' E a standard error
+
+
+def test_constant_in_constant_out_in_open_space(pebble):
+    """A uniform sky and nothing in sight: every texel of the capture and of every mip is the sky's
+    radiance (the resample and the normalised GGX lobes keep a constant: float32 rounding only)."""
+    env = ingest.load("procedural:uniform:value=2.5,size=16")
+    arrays, meta, _ = build(pebble, env, size=8, supersample=2, points=[[0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(arrays["capture.0"], 2.5, rtol=1e-6)
+    for i in range(len(meta["chain"]["sizes"])):
+        np.testing.assert_allclose(arrays[f"level{i}"], 2.5, rtol=2e-5)
+    assert float(arrays["error.0"].max()) == 0.0  # nothing was sampled

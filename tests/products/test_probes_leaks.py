@@ -157,3 +157,25 @@ def test_shader_weights_drop_invalid_and_hidden_probes():
     assert shade.evaluate(vol, x, n, visibility=False)[0, 0] == 0.0
     vol["valid"] = np.array([False, False])
     assert shade.evaluate(vol, x, n, visibility=False)[0, 0] == 0.0  # nothing to read: no light, no NaN
+
+
+def test_sh_irradiance_of_a_direction_is_the_addition_theorem():
+    """Radiance SH of a delta of irradiance E from l (L_lm = E Y_lm(l)) read at n: by the addition
+    theorem sum_m Y_lm(l) Y_lm(n) = (2l + 1) / (4 pi) P_l(l . n), so E(n) = E sum_l A_l (2l + 1) /
+    (4 pi) P_l(c) = E (1/4 + c/2 + 5/32 (3 c^2 - 1)) for L2 and E (1/4 + c/2) for L1 (c = l . n):
+    written from Legendre polynomials, not from the code's SH constants."""
+    from bake.products.irradiance import sh_basis
+
+    rng = np.random.default_rng(4)
+    l = rng.normal(size=(50, 3))
+    l /= np.linalg.norm(l, axis=1, keepdims=True)
+    n = rng.normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    E = 3.0
+    L = E * sh_basis(l, 2)[:, :, None] * np.array([1.0, 0.5, 0.25])
+    c = np.sum(l * n, axis=1)
+    want2 = E * (0.25 + c / 2 + 5.0 / 32.0 * (3 * c * c - 1))
+    want1 = E * (0.25 + c / 2)
+    assert np.allclose(shade.sh_irradiance_at(L, n)[:, 0], want2, rtol=1e-12, atol=1e-12)
+    assert np.allclose(shade.sh_irradiance_at(L[:, :4], n)[:, 0], want1, rtol=1e-12, atol=1e-12)
+    assert np.allclose(shade.sh_irradiance_at(L, n)[:, 2], 0.25 * want2, rtol=1e-12)

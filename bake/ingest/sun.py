@@ -65,7 +65,7 @@ SUN_MODES = ("keep", "extract")  # a config source's `sun`: as it is, or the res
 SEED_CONTRAST = 50.0  # a texel this many times the sky level B can seed a source
 MIN_CONTRAST = 20.0  # the region's mean / its ring's median: "far above the surroundings"
 MAX_RADIUS_DEG = 5.0  # compact: the region and its margin fit a cap of this angular radius (0.024 sr)
-MIN_FRACTION = 0.02  # a source holds at least this share of the environment's luminous power
+MIN_FRACTION = 0.10  # a source holds at least this share of the environment's luminous power ("dominant")
 MAX_SOURCES = 4  # lights extracted at most
 MAX_CANDIDATES = 12  # candidates examined at most (extracted or refused)
 MAX_STEPS = 40  # thresholds tried per candidate (the gap to the peak halves 2^-40 at the last)
@@ -319,6 +319,7 @@ class Extraction:
                 "hole_texels": int(L["hole_texels"]),
                 "fill_power_rgb": [float(x) for x in L["fill_power"]],
                 "removed_power_rgb": [float(x) for x in L["removed_power"]],
+                "filament": filament_sun(L),
             }
 
         return {
@@ -458,6 +459,20 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
     if lights:
         out.meta["sun_extracted"] = len(lights)
     return Extraction(lights, refused, out, B, total, settings)
+
+
+def filament_sun(light):
+    """Filament's LightManager::Builder parameters for the light as Type::SUN
+    (google/filament include/filament/LightManager.h): direction = the way the light travels (-d),
+    color linear RGB in [0, 1], intensity in lux, sunAngularRadius in degrees (Filament's default
+    0.545; it draws the disk and its halo with sunHaloSize / sunHaloFalloff, left at Filament's
+    defaults 10 / 80). color x intensity = 683 lm/W x E per channel, as in bake.writers.gltf."""
+    E = np.asarray(light["illuminance"], np.float64)
+    peak = float(E.max())
+    return {"type": "SUN", "direction": [float(-x) for x in light["direction"]],
+            "color": [float(x) for x in (E / peak if peak > 0 else np.ones(3))],
+            "intensity": LUMINOUS_EFFICACY * peak, "sunAngularRadius": math.degrees(light["angular_radius"]),
+            "sunHaloSize": 10.0, "sunHaloFalloff": 80.0}
 
 
 # ------------------------------------------------------------------------------------ the light's shading

@@ -436,3 +436,13 @@ def test_gltf_sun_is_a_punctual_directional_light_beside_the_ibl(tmp_path):
     zr = np.array([0.0, 0.0, 1.0])
     zr = zr + 2.0 * np.cross(u, np.cross(u, zr) + w * zr)
     assert angle_deg(zr, light["direction"]) < 1e-6
+
+
+def test_filament_sun_parameters():
+    c = unit(50.0, -20.0)
+    img = render([(c, SUN_RADIUS, SUN_RADIANCE * np.array([1.0, 0.8, 0.6]))])
+    L = sun.extract(envmap(img)).as_json(np.array([0.2126, 0.7152, 0.0722]))["lights"][0]
+    f = L["filament"]
+    assert f["type"] == "SUN" and angle_deg(-np.array(f["direction"]), c) < 0.1  # Filament: where the light goes
+    assert np.allclose(np.array(f["color"]) * f["intensity"], 683.0 * np.array(L["illuminance_rgb"]), rtol=1e-12)
+    assert f["sunAngularRadius"] == pytest.approx(L["angular_radius_deg"])

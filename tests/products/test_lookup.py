@@ -135,9 +135,11 @@ def test_lights_are_the_bright_texels_through_the_brdf():
 def twin_objective(fenv, r, nov, n, v, t, dr, twin):
     """J without REG from the maths: E and I by the twin (`twin` = twin_integral(...)), L_pre by the
     chain's own trilinear read at the exact bent direction and level (no tabulation)."""
+    from bake.resample.chain import build_chain
+
     I, E = twin
     R = 2.0 * nov * n - v
-    levels = [__import__("bake.resample.chain", fromlist=["build_chain"]).build_chain(x) for x in fenv.chain.levels]
+    levels = [build_chain(x) for x in fenv.chain.levels]
     lod = lk.lod_of(r + dr, len(levels), fenv.chain.mapping)
     pre = lk.read_levels(levels, fenv.chain.layout, lk.bent(R, n, np.full(len(n), t)), lod)
     return np.abs(E[:, None] * pre - I).sum() / np.abs(I).sum()

@@ -160,6 +160,18 @@ def test_point_light_over_a_plane(tmp_path, scale):
     assert meta["rays"]["occluded"] == int(ts.sub_texel.size)  # one shadow ray per sub-sample
 
 
+def test_environment_false_leaves_the_lights_alone(tmp_path):
+    """environment = false (what the planner writes for scene.lights.environment = false): the
+    environment the graph passes lights nothing, so the point light's bake under a bright sky is
+    the bake without any environment, texel for texel."""
+    path = generate.point_over_plane(scale=1.0, density=4).write(tmp_path / "pt.glb")
+    alone, _, _ = bake(settings(path))
+    off, meta, _ = bake(settings(path, environment=False), uniform_sky())
+    lit, _, _ = bake(settings(path), uniform_sky())
+    assert np.array_equal(off["irradiance.0"], alone["irradiance.0"]) and meta["environment"] is False
+    assert (lit["irradiance.0"][lit["valid.0"]] > alone["irradiance.0"][alone["valid.0"]]).all()
+
+
 def test_point_light_texels_agree_across_scales(tmp_path):
     """E s^2 at 1e-3, 1 and 1e4 m: the same texels within 1e-6 (texel units: the charts, the
     sub-samples and the light's geometry all scale together)."""

@@ -608,6 +608,8 @@ def bake(s, env, reporter=None):
     occ_names = [c for c in OCCLUSION_CHANNELS if c in (s.get("occlusion") or [])]
     with clock.stage("read"):
         scene = read_scene(s)
+        if not s.get("environment", True):  # scene.lights.environment = false: the lights alone
+            env = None
         envobj = environment(env)
         luma = env.luma() if env is not None else LUMA[REC709]
     with clock.stage("unwrap"):

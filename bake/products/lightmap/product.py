@@ -158,6 +158,8 @@ class Lightmap(BaseProduct):
         seed: int = setting(0, type="integer", minimum=0, maximum=2**32 - 1, help="Seed of the random numbers.")
         gltf_copy: bool = setting(True, type="boolean", help="Write the scene with its lightmap UVs (TEXCOORD_1) "
                                   "and image references beside the output, as <stem>.glb / .gltf (default true).")
+        environment: bool = setting(True, type="boolean", help="The environment lights the scene (default true; the "
+                                    "planner sets false for scene.lights.environment = false).")
         overrange: str = setting("error", choices=OVERRANGE_POLICIES, help=OVERRANGE_HELP)
         format: str = setting(choices=EXR_FORMATS, help="Texel format: rgba16f (half, default) or rgba32f (float; "
                               "irradiance in lux from a sun exceeds half's 65504).")

@@ -575,3 +575,32 @@ def test_constant_in_constant_out_in_open_space(pebble):
     for i in range(len(meta["chain"]["sizes"])):
         np.testing.assert_allclose(arrays[f"level{i}"], 2.5, rtol=2e-5)
     assert float(arrays["error.0"].max()) == 0.0  # nothing was sampled
+
+
+@pytest.mark.parametrize("bounces", [0, 1, 2])
+def test_a_glowing_closed_box_is_the_geometric_series_of_its_albedo(tmp_path, bounces):
+    """Every surface of a closed box emits L_e and reflects rho (Lambert): the irradiance anywhere
+    is pi L_e from the emission alone, so the radiance after B bounces is exactly
+    L_e (1 + rho + ... + rho^(B+1)) everywhere (energy conservation of the emitter, the Lambert
+    term and each bounce)."""
+    rho, Le = 0.5, 1.0
+    b = Builder()
+    m = b.add_material("glow", base_color=(rho,) * 3, roughness=1.0, specular=0.0, emissive=(Le,) * 3)
+    p, f, n = box_faces([-1, 0, -1], [1, 2, 1], inward=True)
+    b.add_mesh("box", p, f, normals=n, material=m)
+    path = b.write(tmp_path / "glow.gltf")
+    # a generic position: at (0.2, 0.7, -0.3) the column-7 texel centres of +X line up with the
+    # edge x = 1, z = -1 (dz / dx = -7 / 8 both), whose hits miss the adjacent emitting face (docs: Limits)
+    arrays, _, _ = build(path, size=8, samples=256, points=[[0.137, 0.713, -0.291]], bounces=bounces)
+    cap = arrays["capture.0"][..., 0].astype(np.float64)
+    want = Le * sum(rho ** k for k in range(bounces + 2))
+    om = texel_solid_angle(8, 8)
+    mean = float((om * cap).sum() / om.sum())
+    # The emitter is sampled by area over the whole box, whose variance is unbounded at points near
+    # an edge (the adjacent face's emission sits within r ~ their distance): unbiased but heavy-
+    # tailed, so robust measures. Measured (seed 0): sphere mean +0.59 / +0.59 / +0.75 %, median
+    # -0.10 / -0.89 / -1.0 % for 0 / 1 / 2 bounces (one texel 6.5x: a firefly next to an edge);
+    # seeds 0-2 at 0 bounces: means +0.59 / -0.32 / -0.62 %, 98-99 % of the texels within 20 %.
+    assert mean == pytest.approx(want, rel=0.02), (mean, want)
+    assert np.median(cap / want - 1) == pytest.approx(0.0, abs=0.02)
+    assert np.mean(np.abs(cap / want - 1) < 0.2) > 0.95

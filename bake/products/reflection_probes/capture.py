@@ -55,6 +55,7 @@ import numpy as np
 from bake.brdf import INV_PI, ggx_d, ggx_g2_over_g1, ggx_v, ggx_vndf_pdf, ggx_vndf_sample
 from bake.brdf.sampling import orthonormal_basis
 from bake.scene import lighting as Lt
+from bake.scene.rays import offset_margin
 
 ALPHA_MIN = 1.0e-3  # GGX width floor: a mirror (roughness 0) keeps a finite D for light sampling
 SAMPLE_BLOCK = 16  # GGX samples per block (bounds the (points, samples, 3) temporaries)
@@ -64,6 +65,7 @@ S_SPEC_BRDF, S_SPEC_ENV, S_SPEC_EMISSIVE, S_SPEC_LIGHT, S_SPEC_INDIRECT = 40, 41
 INDIRECT_SAMPLES = 4  # per estimator of the irradiance at a lobe ray's hit (bounces > 0): the least with an error
 INDIRECT_SHARE = 4  # the lobe's indirect rays per point: the brdf count / INDIRECT_SHARE (at least 2)
 DIELECTRIC_F0 = 0.04  # glTF 2.0: ior 1.5
+EDGE_PUSH = 2.0  # x bake.scene.rays.offset_margin: how far a hit point moves back toward the probe
 
 
 # --------------------------------------------------------------------------- cube directions
@@ -472,6 +474,10 @@ def radiance(sh, tracer, origin, dirs, keys, *, samples, bounces=0, seed=0, samp
         return value, np.sqrt(var), stats
     p = prim[idx]
     y = tracer.points(type(hits)(*(np.asarray(a)[idx] for a in (hits.t, hits.prim, hits.u, hits.v, hits.ng, hits.front))))
+    # back along the ray by twice the float32 push: a hit exactly on an edge (a ray through a
+    # corner, or a probe whose texel centres line up with an edge) then lies off both faces, so
+    # the adjacent face neither shadows its light samples nor hides half of its hemisphere
+    y = y - (EDGE_PUSH * offset_margin(y))[:, None] * dirs[idx]
     ng = np.asarray(hits.ng, np.float64)[idx]
     ng = np.where(np.asarray(hits.front, bool)[idx][:, None], ng, -ng)  # a double-sided back face: its own side
     v = -dirs[idx]

@@ -100,7 +100,7 @@ def bake(s, env):
         arrays[f"level{i}"] = np.stack([c.levels[i].data for c in chains]).astype(np.float32)
     values = [relative_error(c, e, luma) for c, e in zip(captures, errors)]
     rays = {"capture": sum(st["rays"] for st in stats), "specular": sum(st.get("specular_rays", 0) for st in stats),
-            "gather": sum(sum(st.get("gather_rays", {}).values()) for st in stats)}
+            "gather": sum(st.get("gather_rays", 0) for st in stats)}
     meta = {"scene": str(path), "sidecar": None if sidecar_path(s) is None else str(sidecar_path(s)),
             "size": size, "supersample": sub, "samples": s["samples"], "bounces": s["bounces"],
             "environment": bool(use_env), "sampler": s["sampler"], "seed": s["seed"],

@@ -59,7 +59,7 @@ from bake.scene.rays import offset_margin
 
 ALPHA_MIN = 1.0e-3  # GGX width floor: a mirror (roughness 0) keeps a finite D for light sampling
 SAMPLE_BLOCK = 16  # GGX samples per block (bounds the (points, samples, 3) temporaries)
-POINT_BLOCK = 1 << 14  # hit points per block of the GGX estimator
+SHADE_BLOCK = 4096  # hit points per block of the shading (a fixed size: the unit of work of the threads)
 # stream kinds of the GGX estimator: above the integrator's (lighting.S_ENV .. S_BOUNCE = 1 .. 6)
 S_SPEC_BRDF, S_SPEC_ENV, S_SPEC_EMISSIVE, S_SPEC_LIGHT, S_SPEC_INDIRECT = 40, 41, 42, 43, 44
 INDIRECT_SAMPLES = 4  # per estimator of the irradiance at a lobe ray's hit (bounces > 0): the least with an error
@@ -482,42 +482,63 @@ def radiance(sh, tracer, origin, dirs, keys, *, samples, bounces=0, seed=0, samp
     ng = np.where(np.asarray(hits.front, bool)[idx][:, None], ng, -ng)  # a double-sided back face: its own side
     v = -dirs[idx]
     n = sh.shading_normal(p, np.asarray(hits.u, np.float64)[idx], np.asarray(hits.v, np.float64)[idx], ng)
-    value[idx] += sh.emission[p]
-    # Lambert: the lightmap integrator's irradiance at the hit points
-    diffuse = (sh.albedo[p] > 0).any(axis=1)
-    dk = np.flatnonzero(diffuse)
-    if len(dk):
-        surf = Lt.surface_points(y[dk], n[dk], ng=ng[dk], keys=keys[idx][dk], where="reflection probe hits")
-        g = Lt.gather(surf, tracer, bases=("irradiance",), environment=sh.env, lights=sh.scene_lights,
-                      emissive=sh.emissive, samples=samples, bounces=bounces,
-                      albedo=sh.albedo_of if bounces else None, offset=sh.offset, seed=seed, sampler=sampler)
-        E = g.irradiance
-        rho = sh.albedo[p[dk]] * INV_PI
-        value[idx[dk]] += rho * E.value
-        var[idx[dk]] += (rho * E.error) ** 2
-        stats["gather_rays"] = dict(g.stats["rays"])
-    # GGX: direct light on the specular lobe
     F0 = (1.0 - sh.metallic[p]) * sh.specular[p] * DIELECTRIC_F0 + sh.metallic[p] * sh.base[p].max(axis=1)
-    sk = np.flatnonzero(F0 > 0)
-    if len(sk):
-        rng = Lt.RandomNumbers(sampler, seed)
-        counts = {"brdf": samples.surface, "env": samples.environment, "emissive": samples.emissive,
-                  "area": samples.area, "sun": samples.sun}
-        spec_rays = 0
-        for a in range(0, len(sk), POINT_BLOCK):
-            s = sk[a:a + POINT_BLOCK]
-            m, e2, r = ggx_direct(sh, tracer, y[s], n[s], ng[s], v[s], p[s], keys[idx][s], counts, rng)
-            value[idx[s]] += m
-            var[idx[s]] += e2
-            spec_rays += r
+    rng = Lt.RandomNumbers(sampler, seed)
+    counts = {"brdf": samples.surface, "env": samples.environment, "emissive": samples.emissive,
+              "area": samples.area, "sun": samples.sun}
+    kidx = keys[idx]
+
+    def shade(block):
+        """L_o of the hit points idx[block]: emission + Lambert + GGX (direct, indirect), per point
+        in that order, whatever the block (every estimate is a function of the point's key)."""
+        pb = p[block]
+        val = sh.emission[pb].astype(np.float64)
+        var_ = np.zeros(val.shape)
+        rays = {"gather": 0, "specular": 0}
+        dk = np.flatnonzero((sh.albedo[pb] > 0).any(axis=1))  # Lambert: the lightmap integrator's E
+        if len(dk):
+            q = block[dk]
+            surf = Lt.surface_points(y[q], n[q], ng=ng[q], keys=kidx[q], where="reflection probe hits")
+            g = Lt.gather(surf, tracer, bases=("irradiance",), environment=sh.env, lights=sh.scene_lights,
+                          emissive=sh.emissive, samples=samples, bounces=bounces,
+                          albedo=sh.albedo_of if bounces else None, offset=sh.offset, seed=seed, sampler=sampler)
+            E = g.irradiance
+            rho = sh.albedo[pb[dk]] * INV_PI
+            val[dk] += rho * E.value
+            var_[dk] += (rho * E.error) ** 2
+            rays["gather"] = sum(g.stats["rays"].values())
+        sk = np.flatnonzero(F0[block] > 0)  # GGX: direct light (and with bounces the diffuse light) on the lobe
+        if len(sk):
+            q = block[sk]
+            m, e2, r = ggx_direct(sh, tracer, y[q], n[q], ng[q], v[q], p[q], kidx[q], counts, rng)
+            val[sk] += m
+            var_[sk] += e2
+            rays["specular"] += r
             if bounces > 0:
-                m, e2, r = ggx_indirect(sh, tracer, y[s], n[s], ng[s], v[s], p[s], keys[idx][s],
+                m, e2, r = ggx_indirect(sh, tracer, y[q], n[q], ng[q], v[q], p[q], kidx[q],
                                         max(2, samples.surface // INDIRECT_SHARE), rng, bounces=bounces, seed=seed,
                                         sampler=sampler)
-                value[idx[s]] += m
-                var[idx[s]] += e2
-                spec_rays += r
-        stats["specular_rays"] = spec_rays
+                val[sk] += m
+                var_[sk] += e2
+                rays["specular"] += r
+        return val, var_, rays
+
+    blocks = [np.arange(a, min(a + SHADE_BLOCK, len(idx))) for a in range(0, len(idx), SHADE_BLOCK)]
+    from bake import runtime
+
+    workers = min(runtime.thread_count(), len(blocks))
+    if workers > 1:  # numpy and embree release the GIL in their loops; blocks land in their own rows
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(workers, thread_name_prefix="bake-probe") as pool:
+            results = list(pool.map(shade, blocks))
+    else:
+        results = [shade(b) for b in blocks]
+    for block, (val, var_, rays) in zip(blocks, results):
+        value[idx[block]] = val
+        var[idx[block]] = var_
+        stats["gather_rays"] = stats.get("gather_rays", 0) + rays["gather"]
+        stats["specular_rays"] = stats.get("specular_rays", 0) + rays["specular"]
     return value, np.sqrt(var), stats
 
 

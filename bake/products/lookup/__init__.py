@@ -80,7 +80,7 @@ FIT_ENVS = (
 )
 FRAMES = 24  # (normal, view) frames per environment and cell
 SUN_FRAMES = 8  # of which aimed at the brightest light, in an environment that has lights (light_frames)
-LIGHT_SPREAD = 1.5  # their mirror directions within LIGHT_SPREAD alpha radians of the light
+LIGHT_SPREAD = 1.0  # their mirror directions within LIGHT_SPREAD alpha radians of the light
 RULE_ORDER = 12  # target rule: RULE_ORDER^2 Gauss-Legendre nodes per segment (2 segments), see target_rule
 T_NODES = 21  # arc nodes t_m = (m / (T - 1))^2 of the tabulated chain reads
 DR_MAX = 0.2  # |dr| <= DR_MAX (roughness units): 1.4 levels of a 128 chain either way

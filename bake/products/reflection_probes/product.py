@@ -12,10 +12,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from bake.products import BaseProduct, option_check, setting
-from bake.products.specular import LOBES, MAPPINGS, QUALITY  # noqa: F401  (the prefilter's own choices)
+from bake.products.specular import MAPPINGS, QUALITY  # the prefilter's own choices
 from bake.scene.lighting import SAMPLERS
 
 SCENE_EXTS = (".gltf", ".glb")

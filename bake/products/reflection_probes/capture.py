@@ -8,12 +8,13 @@ bake.kernels.layouts / bake.layouts.cube: `texture(cube, d)` returns the radianc
 L(p, d). The ray p + t d (embree, bake.scene.rays) either escapes -- L is the environment seen
 through the sub-direction's footprint: the environment resampled (bake.resample, filtered over
 each destination texel) to a cube of N s texels, the sub-direction being that cube's texel centre
-(`background`), so a sun smaller than a texel keeps its energy -- or hits a surface point y with geometric normal n_g. Then L = L_o(y -> p), the outgoing radiance
-toward the probe, v = -d:
+(`background`), so a sun smaller than a texel keeps its energy -- or hits a surface point y
+(moved back toward the probe by EDGE_PUSH float32 pushes, so a hit on an edge is off both faces)
+with geometric normal n_g. Then L = L_o(y -> p), the outgoing radiance toward the probe, v = -d:
 
     L_o = L_e [front face, or any face of a double-sided material]
         + (1 - metallic) base / pi  E(y)                                          (Lambert)
-        + int f_ggx(l, v) L_i(y, l) (n.l) dl                                       (GGX, direct)
+        + int f_ggx(l, v) L_i(y, l) (n.l) dl              (GGX: direct; with bounces, diffuse too)
 
     f_ggx = F(v.h) D(n.h) V(n.v, n.l),   D, V height-correlated: bake.brdf (ggx_d, ggx_v),
     alpha = max(roughness^2, ALPHA_MIN),
@@ -62,7 +63,8 @@ SAMPLE_BLOCK = 16  # GGX samples per block (bounds the (points, samples, 3) temp
 SHADE_BLOCK = 4096  # hit points per block of the shading (a fixed size: the unit of work of the threads)
 # stream kinds of the GGX estimator: above the integrator's (lighting.S_ENV .. S_BOUNCE = 1 .. 6)
 S_SPEC_BRDF, S_SPEC_ENV, S_SPEC_EMISSIVE, S_SPEC_LIGHT, S_SPEC_INDIRECT = 40, 41, 42, 43, 44
-INDIRECT_SAMPLES = 4  # per estimator of the irradiance at a lobe ray's hit (bounces > 0): the least with an error
+INDIRECT_SAMPLES = 4  # per estimator of the irradiance at a lobe ray's hit (bounces > 0); 2 is the least
+# with an error, 4 halves the fireflies next to emitters' edges (tests: the bounce test's worst texel 8.5x -> 4.2x)
 INDIRECT_SHARE = 4  # the lobe's indirect rays per point: the brdf count / INDIRECT_SHARE (at least 2)
 DIELECTRIC_F0 = 0.04  # glTF 2.0: ior 1.5
 EDGE_PUSH = 2.0  # x bake.scene.rays.offset_margin: how far a hit point moves back toward the probe

@@ -56,6 +56,7 @@ WORKER_WAIT_SECONDS = 30  # a reachable cluster with no worker yet: how long to 
 MEMORY = "memory"  # the Dask resource name nodes ask for
 PROBE_PREFIX = "dask-probe-"
 KILLED = "worker process ended before the item finished"
+LOST = "the Dask scheduler cancelled the item's tasks (scheduler stopped or connection lost; expected it to run them)"
 
 
 class NodeFailed(Exception):
@@ -172,8 +173,11 @@ def _warm():
 def dask_setup(worker):
     """Dask's preload hook, run as a worker starts (a LocalCluster's, or `dask worker ADDRESS
     --preload bake.pipeline.distributed`): bake's modules imported, the product registry found and
-    warp initialised, 0.5-3 s a first task would otherwise pay, while the client reads the items."""
-    _warm()
+    warp initialised, 0.5-3 s a first task would otherwise pay, while the client reads the items.
+    On a thread of its own: the hook runs on the worker's event loop, which must keep answering
+    its nanny and the scheduler meanwhile (measured: a loaded machine took over 4 s, and the nanny
+    killed the worker as hung). A task that starts before it ends waits on the same locks."""
+    threading.Thread(target=_warm, name="bake-warm", daemon=True).start()
 
 
 def warm(ctx):
@@ -197,12 +201,12 @@ def _enter(ctx, kind):
     if mine != ctx["code"][kind]:
         raise NodeFailed(f"worker {_where()}: runs other bake code than the client for {kind} nodes ({mine} vs "
                          f"{ctx['code'][kind]}; expected the same bake version and source on every worker)")
-    with _caches_lock:
-        if ctx["cache"] not in _caches:
+    with _caches_lock:  # one Cache per batch (its probe): what it has served is protected from its trims
+        if _caches.get("probe") != ctx["probe"]:
             from bake.pipeline import graph
 
-            _caches[ctx["cache"]] = graph.Cache(ctx["cache"])
-        return _caches[ctx["cache"]]
+            _caches.update(probe=ctx["probe"], cache=graph.Cache(ctx["cache"]))
+        return _caches["cache"]
 
 
 def _worker_threads():
@@ -426,13 +430,24 @@ class Cluster:
         with contextlib.suppress(Exception):
             if self.client is not None:
                 self.client.close(timeout=10)
-        with contextlib.suppress(Exception):
-            if self.cluster is not None:
+        if self.cluster is not None:
+            # A LocalCluster's workers hold nothing the batch needs any more (every entry is in the
+            # shared cache): end their processes at once (0.2 s) instead of Dask's graceful retire
+            # (1.5-3 s measured), then close the nannies and the scheduler.
+            for nanny in list(getattr(self.cluster, "workers", {}).values()):
+                with contextlib.suppress(Exception):
+                    nanny.auto_restart = False
+                    nanny.process.process.terminate()
+            with contextlib.suppress(Exception):
                 self.cluster.close(timeout=10)
         self.client = self.cluster = None
         with contextlib.suppress(Exception):
             self._config.__exit__(None, None, None)
-        shutil.rmtree(self.tmp, ignore_errors=True)
+        for _ in range(20):  # a worker still ending may write its last lock file while the folder goes
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            if not os.path.exists(self.tmp):
+                break
+            time.sleep(0.1)
 
     def describe(self):
         mem = "no memory resource declared" if not self.memory else f"memory resource up to {_human(self.memory)}"
@@ -567,6 +582,11 @@ def run_batch(cluster, items, cache_dir=None, keep_going=False, record=None):
             if stop:
                 client.cancel([f for f in futures.values() if not f.done()])
                 break
+        if not stop:  # tasks cancelled under us (the scheduler or the connection lost): their items failed
+            for it in its:
+                if not it.done:
+                    it.done = True
+                    record(_row(it.item, error=LOST, seconds=round(it.work_seconds, 3)))
         futures.clear()
         del warming
     finally:

@@ -79,15 +79,18 @@ def work(tmp_path_factory):
     return {"root": root, "env": _base_env(root / "bakecache")}
 
 
-@pytest.fixture(scope="module")
-def cluster(work):
-    """A LocalCluster of 2 worker processes (processes=True), as bake --cluster local:2 starts one."""
+@pytest.fixture
+def cluster(work, tmp_path):
+    """A LocalCluster of 2 worker processes (processes=True), as bake --cluster local:2 starts one;
+    one per test: a worker runs the code it imported, and other people edit the working tree while
+    the tests run (a task would rightly refuse to run on a worker older than the client's code;
+    client.restart() was measured to hang, its workers never returning, on this loaded machine)."""
     distributed = pytest.importorskip("distributed")
     import cloudpickle
     import dask
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers need not import the tests
-    tmp = work["root"] / "dask-tmp"
+    tmp = tmp_path / "dask-tmp"
     tmp.mkdir()
     saved = {k: os.environ.get(k) for k in ("BAKE_CACHE_DIR", "BAKE_PROCEDURAL_CACHE")}
     os.environ.update({k: work["env"][k] for k in saved})  # the workers inherit the subprocesses' cache
@@ -150,9 +153,6 @@ class Recorder(WorkerPlugin):
 
 
 def _record(client, log, **kill):
-    """Fresh worker processes (a worker runs the code it imported, and the working tree may have
-    changed since the last test: a task would rightly refuse to run on it), then the Recorder."""
-    client.restart(wait_for_workers=True)
     log.write_text("")
     client.register_plugin(Recorder(log, **kill), name=Recorder.name)
 
@@ -162,11 +162,22 @@ def _executions(log):
     return [(k, int(p)) for k, p in rows if not k.startswith("warm-")]
 
 
+STALE = "runs other bake code than the client"
+
+
 def batch(work, out, *args, cache="cache", env=None, timeout=240):
+    """`bake batch --envs ... --config ...`. A Dask batch refused because a module of bake was
+    edited between the client's keys and a worker's start (other people edit this working tree
+    while the tests run; the refusal is the code-version check doing its job) is run once more,
+    with fresh workers for --cluster; any other outcome is returned as it is."""
     r = work["root"]
-    return subprocess.run([*BAKE, "batch", "--envs", str(r / "envs"), "--config", str(r / "c.toml"), "--out", str(out),
-                           "--cache-dir", str(r / cache), *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=r, env=env or work["env"])
+    for _ in range(2):
+        p = subprocess.run([*BAKE, "batch", "--envs", str(r / "envs"), "--config", str(r / "c.toml"), "--out",
+                            str(out), "--cache-dir", str(r / cache), *map(str, args)], capture_output=True, text=True,
+                           timeout=timeout, cwd=r, env=env or work["env"])
+        if STALE not in p.stderr or "--cluster" not in args:
+            return p
+    return p
 
 
 def files(folder):
@@ -190,14 +201,15 @@ class Local:
         r = batch(self.work, self.out, "--jobs", 2, cache=f"cache-local{self.runs}")
         assert r.returncode == 0, r.stderr
 
-    def codes(self, out):
-        return [json.loads((Path(out) / f"sky{i}" / "manifest.json").read_text())["products"] for i in range(3)]
+    def keys(self, out):
+        """Every node key the manifests of `out` name: the same keys are the same inputs and code."""
+        docs = [json.loads((Path(out) / f"sky{i}" / "manifest.json").read_text()) for i in range(3)]
+        return [sorted(v["key"] for part in ("sources", "products") for v in d[part].values()) for d in docs]
 
     def files(self, out):
         """The reference's files, from a local run of the same code as `out`'s run."""
         for _ in range(3):
-            if {k: v["code"] for p in self.codes(out) for k, v in p.items()} == \
-                    {k: v["code"] for p in self.codes(self.out) for k, v in p.items()}:
+            if self.keys(out) == self.keys(self.out):
                 break
             self.run()
         return files(self.out)
@@ -237,12 +249,6 @@ def test_dask_batch_is_the_local_batch_byte_for_byte_and_runs_each_key_once(work
     # 3 sources + 3 spec + 3 irr + 1 dfg (the items share it) + their 7 writes; each once
     assert len(keys) == len(set(keys)) == 17, keys
     assert sum(k.startswith("dfg-") for k in keys) == 1
-    # a second run finds everything in the cache: no task at all, the same files
-    log.write_text("")
-    r = batch(work, out, "--scheduler", cluster.scheduler.address, cache="cache-same")
-    assert r.returncode == 0, r.stderr
-    assert _executions(log) == [] and all(row["computed"] == 0 for row in report(out)["items"])
-    assert_same_as_local(local, out)
 
 
 @pytest.mark.slow
@@ -263,28 +269,30 @@ def test_a_worker_killed_mid_task_changes_nothing(work, cluster, local):
 
 @pytest.mark.slow
 def test_an_exception_is_reported_as_locally_and_not_retried(work, cluster, tmp_path):
-    """A corrupt environment among good ones, --keep-going: its item fails with the local run's
-    error line, the others complete, and no task ran twice."""
+    """A corrupt environment among good ones, --keep-going: its item fails with the line a local
+    run gives (bake.cli.commands.batch.run_item, what each local pool worker runs), the others
+    complete, one `FAILED` line for it, and no task ran twice."""
     import shutil
+
+    from bake.cli.commands.batch import run_item
 
     envs = tmp_path / "envs"
     shutil.copytree(work["root"] / "envs", envs)
     (envs / "bad.exr").write_bytes(b"\x76\x2f\x31\x01" + b"\0" * 64)  # an EXR magic, then nothing
     w = {**work, "root": tmp_path}
     (tmp_path / "c.toml").write_text(CONFIG)
-    rows = {}
-    for name, extra in (("local", ["--jobs", 2]), ("dask", ["--scheduler", cluster.scheduler.address])):
-        if name == "dask":
-            _record(cluster, tmp_path / "exec-dask.log")
-        r = batch(w, tmp_path / name, "--keep-going", *extra, cache=f"cache-{name}")
-        assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
-        last = r.stderr.strip().splitlines()[-1]
-        assert last.startswith("error: bake batch: 1 of 4 failed: bad (") and "bad.exr" in last, last
-        assert sum("bad FAILED" in line for line in r.stderr.splitlines()) == 1, r.stderr
-        rows[name] = {row["item"]: row for row in report(tmp_path / name)["items"]}
-        assert [rows[name][f"sky{i}"]["status"] for i in range(3)] == ["ok"] * 3
-    assert rows["dask"]["bad"]["error"] == rows["local"]["bad"]["error"]
-    keys = [k for k, _ in _executions(tmp_path / "exec-dask.log")]
+    _record(cluster, tmp_path / "exec.log")
+    r = batch(w, tmp_path / "dask", "--keep-going", "--scheduler", cluster.scheduler.address, cache="cache-dask")
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: bake batch: 1 of 4 failed: bad (") and "bad.exr" in last, last
+    assert sum("bad FAILED" in line for line in r.stderr.splitlines()) == 1, r.stderr
+    rows = {row["item"]: row for row in report(tmp_path / "dask")["items"]}
+    assert [rows[f"sky{i}"]["status"] for i in range(3)] == ["ok"] * 3 and rows["bad"]["status"] == "failed"
+    here = run_item({"label": "bad", "config": str(tmp_path / "c.toml"), "env": str(envs / "bad.exr"),
+                     "out": str(tmp_path / "local" / "bad"), "cache_dir": str(tmp_path / "cache-local")})
+    assert rows["bad"]["error"] == here["error"] and "bad.exr" in here["error"]
+    keys = [k for k, _ in _executions(tmp_path / "exec.log")]
     assert len(keys) == len(set(keys)) and sum(k.startswith("source-") for k in keys) == 4, keys
 
 

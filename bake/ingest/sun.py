@@ -14,7 +14,9 @@ What is found
        SEED_CONTRAST B doubling, then halving its gap to the peak (T_k = min(T_0 2^k, peak - (peak -
        T_0) / 2^k)), until the region fits the compact cap (centroid c, rho_max = the largest angle
        from c to a region texel centre, rho_max + margin <= MAX_RADIUS_DEG); never fitting:
-       "larger than the compact limit".
+       "larger than the compact limit". Then higher thresholds while the region keeps CORE_KEEP of
+       that region's excess over the sky, sum (Y - B) Omega: the tightest core (a sun's faint wide
+       glow stays in the residual).
     4. Contrast: the region's Omega-weighted mean Y over the median Y of the ring of texels between
        rho_hole and 2 rho_hole + margin from c must reach MIN_CONTRAST; else "soft" (a large glow
        whose brightest compact core is not far above what surrounds it).
@@ -30,8 +32,10 @@ What is found
                                            n = d while the hole is above n's horizon)
          radius        sigma: 1 - cos sigma = 2 <1 - l.d>_p  (a uniform cap of radius sigma has
                        <1 - cos> = (1 - cos sigma) / 2: the moment gives the disk of the same spread),
-                       less the texels' own spread (a_theta^2 + a_phi^2) / 24 (<angle^2> / 2 of a
-                       texel of sides a_theta x a_phi), at least SIGMA_MIN
+                       at least SIGMA_MIN (the disk of the map's spread: it matches the map's
+                       irradiance at the terminator); source_radius: the same less the texels' own
+                       spread (a_theta^2 + a_phi^2) / 24 (<angle^2> / 2 of a texel of sides
+                       a_theta x a_phi), the source's own size for an engine that draws it
          radiance      L_c = E_c / (pi sin^2 sigma)   (a uniform disk: E = L pi sin^2 sigma)
          lux           683 lm/W x (luma . E) (the luminous efficacy of 555 nm light, with the working
                        space's luminance weights; meaningful when the map is in W/(sr m^2))
@@ -39,7 +43,11 @@ What is found
        and the fill inside; the light's power is removed - fill; its irradiance at a normal n is
        the disk's (bake.products.ltc.cap_irradiance, horizon-clipped), which equals the removed
        minus fill irradiance exactly while the hole is above n's horizon (linearity of n.l), and
-       to second order in the hole's size near it.
+       to second order in the hole's size near it: checked (disk_miss) at 217 normals around and
+       facing the light, a source whose disk misses by more than ENERGY_TOL of the total irradiance
+       is refused as "not disk-like" (a softbox, an elongated window; also a disk drawn over only a
+       few texels: on 0.7-degree texels a 2-degree disk's texel-centre irradiance differs from the
+       disk's by 1 % at its terminator).
 
 Layouts: the search runs on lat-long (texel solid angles and directions from bake.layouts.latlong's
 convention); any other layout is resampled to a lat-long of the same texel density first
@@ -68,6 +76,9 @@ MAX_RADIUS_DEG = 5.0  # compact: the region and its margin fit a cap of this ang
 MIN_FRACTION = 0.10  # a source holds at least this share of the environment's luminous power ("dominant")
 MAX_SOURCES = 4  # lights extracted at most
 MAX_CANDIDATES = 12  # candidates examined at most (extracted or refused)
+ENERGY_TOL = 0.005  # a light's disk reproduces what it replaces within this share of the total irradiance
+MISS_FLOOR = 1e-2  # disk_miss's denominator at least this share of the irradiance facing the light
+CORE_KEEP = 0.95  # the region: the tightest core above a threshold keeping this share of the excess
 MAX_STEPS = 40  # thresholds tried per candidate (the gap to the peak halves 2^-40 at the last)
 MARGIN_TEXELS = 1.5  # hole = region + this many texel heights (pi / H): the partly covered edge texels
 BLOCK = 8  # texels per side of the blocks of the sky level's median
@@ -206,13 +217,16 @@ def light_from_removed(p, dirs, luma, texel_var=None):
     E = m @ d
     wY = p @ luma
     mu = float(np.sum(wY * (1.0 - dirs @ d)) / wY.sum())
-    if texel_var is not None:
-        # <1 - cos> ~ <angle^2> / 2, and the pixelated disk's <angle^2> = the disk's + the texels'
-        # own variance: remove the texels' (a disk far smaller than a texel keeps SIGMA_MIN)
-        mu -= 0.5 * float(np.sum(wY * texel_var) / wY.sum())
+    # the light's radius: the disk of the map's own spread (the irradiance of the map at texel
+    # centres is what it must match, terminators included); the disk without the texels' spread
+    # (<1 - cos> ~ <angle^2> / 2, a pixelated disk's <angle^2> = the disk's + its texels') is the
+    # estimate of the source's own size, for an engine that draws it
     sigma = max(math.acos(max(-1.0, 1.0 - 2.0 * max(mu, 0.0))), SIGMA_MIN)
+    mu0 = mu - (0.5 * float(np.sum(wY * texel_var) / wY.sum()) if texel_var is not None else 0.0)
+    sigma0 = max(math.acos(max(-1.0, 1.0 - 2.0 * max(mu0, 0.0))), SIGMA_MIN)
     L = E / (math.pi * math.sin(sigma) ** 2)
-    return {"direction": d, "power": power, "illuminance": E, "angular_radius": sigma, "radiance": L}
+    return {"direction": d, "power": power, "illuminance": E, "angular_radius": sigma, "radiance": L,
+            "source_radius": sigma0}
 
 
 # ------------------------------------------------------------------------------------ fill
@@ -288,6 +302,48 @@ def harmonic_fill(img, c, rho_hole, hole_dirs):
             + (vals[y0 + 1, x0] * (1 - tx) + vals[y0 + 1, x0 + 1] * tx) * ty)
 
 
+def block_means(img, omega_rows, block=BLOCK):
+    """Omega-weighted block means (hb, wb, 3) of img (h, w, 3), their directions (hb, wb, 3) and
+    solid angles (hb, wb) (a partial last block row / column is dropped)."""
+    h, w = img.shape[:2]
+    b = max(1, min(block, h, w))
+    hb, wb = h // b, w // b
+    om = omega_rows[: hb * b]
+    P = (img[: hb * b, : wb * b].astype(np.float64) * om[:, None, None]).reshape(hb, b, wb, b, 3).sum(axis=(1, 3))
+    rows = np.arange(hb * b).reshape(hb, b)
+    cols = np.arange(wb * b).reshape(wb, b)
+    D = latlong_dirs(rows.mean(axis=1)[:, None], cols.mean(axis=1)[None, :], h, w)
+    O = np.broadcast_to(om.reshape(hb, b).sum(axis=1)[:, None] * b, (hb, wb))
+    return P / O[..., None], D, O
+
+
+def disk_miss(light, p, dirs, img, omega_rows, rho_hole, luma):
+    """How far the light's disk misses the irradiance of what it replaces, p (N, 3) at the texel
+    centres dirs (N, 3) (the quadrature of bake's irradiance products and of the tests),
+    as a share of the whole map's irradiance: max over normals around its terminator (and facing
+    it) of |E_removed - E_disk| / E_total, luminance. E_total: img (the map before this light's removal, the source in place) read by
+    blocks of BLOCK texels (a denominator: its ~1e-3 error moves the ratio by ~1e-6), at least
+    MISS_FLOOR x E_total facing the light."""
+    from bake.brdf.sampling import orthonormal_basis
+
+    d = np.asarray(light["direction"], np.float64)
+    t1, t2 = orthonormal_basis(d)
+    phi = 2.0 * np.pi * np.arange(24) / 24.0
+    tang = np.cos(phi)[:, None] * t1 + np.sin(phi)[:, None] * t2
+    a = np.linspace(-1.0, 1.0, 9) * min(2.0 * rho_hole, 0.5 * np.pi)
+    nrm = (np.cos(a)[:, None, None] * tang[None] + np.sin(a)[:, None, None] * d).reshape(-1, 3)
+    nrm = np.concatenate([nrm, d[None]])
+    pY = p @ luma
+    # img still holds what p removes: its blocks give E_total with the source in place
+    removed = np.maximum(nrm @ dirs.T, 0.0) @ pY
+    disk = disk_irradiance(light, nrm) @ luma
+    M, D, O = block_means(img, omega_rows)
+    total = np.maximum(nrm @ D.reshape(-1, 3).T, 0.0) @ ((M.reshape(-1, 3) @ luma) * O.reshape(-1))
+    # relative to max(E_total, MISS_FLOOR x E_total facing the light): a normal that sees nothing
+    # (a black sky behind the light) counts its error against what the light gives, not against 0
+    return float(np.max(np.abs(removed - disk) / np.maximum(total, MISS_FLOOR * max(total[-1], 1e-300))))
+
+
 # ------------------------------------------------------------------------------------ extraction
 class Extraction:
     """lights: list of dicts (light_from_removed + hole, contrast, fraction), refused: list of
@@ -306,6 +362,7 @@ class Extraction:
                 "direction": [float(x) for x in L["direction"]],
                 "direction_to_light": "towards the light, bake's world frame (+Y up, forward -Z)",
                 "angular_radius_deg": math.degrees(L["angular_radius"]),
+                "source_radius_deg": math.degrees(L["source_radius"]),
                 "solid_angle_sr": 2.0 * math.pi * (1.0 - math.cos(L["angular_radius"])),
                 "radiance_rgb": [float(x) for x in L["radiance"]],
                 "illuminance_rgb": [float(x) for x in E],
@@ -407,6 +464,23 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             if rho + margin <= rmax:
                 region = (reg, cen, rho)
                 break
+        if region is not None:
+            # then the tightest core that keeps CORE_KEEP of the fitting region's excess over the sky
+            # (a sun's faint wide glow stays in the residual: a smaller hole, a truer disk)
+            def excess(r):
+                return float(((wY - B) * wom)[r].sum())
+
+            keep = CORE_KEEP * excess(region[0])
+            for step2 in range(step + 1, MAX_STEPS):
+                T = min(seed * 2.0 ** step2, peak - (peak - seed) / 2.0 ** step2)
+                lab = label_sphere(wY >= T, full, full and rows[0] == 0, full and rows[-1] == h - 1)
+                reg = lab == lab[ir, ic]
+                if not reg[ir, ic] or excess(reg) < keep:
+                    break
+                pw = (wY * wom)[reg]
+                cen = (pw[:, None] * wdirs[reg]).sum(axis=0)
+                cen /= np.linalg.norm(cen)
+                region = (reg, cen, float(np.arccos(np.clip(wdirs[reg] @ cen, -1.0, 1.0)).max()))
         omega0, rho0 = first_size
         large = (f"larger than the compact limit: the region above {seed:.4g} ({seed_contrast:g} x the sky level) "
                  f"spans {math.degrees(rho0):.2f} degrees from its centre ({omega0:.4g} sr; the limit is "
@@ -447,6 +521,14 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             continue
         a_phi = 2.0 * math.pi / w * np.sin(np.pi * (gr + 0.5) / h)
         L = light_from_removed(p, hdirs, luma, (texel * texel + a_phi * a_phi) / 12.0)
+        miss = disk_miss(L, p, hdirs, cur, om_rows, rho_hole, luma)
+        if miss > ENERGY_TOL:
+            why = (f"not disk-like: a disk of its radius ({math.degrees(L['angular_radius']):.2f} degrees) misses its "
+                   f"irradiance by {100 * miss:.3g} % of the total near its terminator (expected at most "
+                   f"{100 * ENERGY_TOL:g} %)")
+            refused.append({"direction": cen, "reason": why})
+            visit[np.ix_(rows, cols)] = np.where(hole | reg, -1.0, visit[np.ix_(rows, cols)])
+            continue
         L.update(fraction=frac, contrast=contrast, hole_radius=rho_hole, hole_texels=int(hole.sum()),
                  fill_power=(fill * omh).sum(axis=0), removed_power=(orig * omh).sum(axis=0))
         lights.append(L)
@@ -465,13 +547,14 @@ def filament_sun(light):
     """Filament's LightManager::Builder parameters for the light as Type::SUN
     (google/filament include/filament/LightManager.h): direction = the way the light travels (-d),
     color linear RGB in [0, 1], intensity in lux, sunAngularRadius in degrees (Filament's default
-    0.545; it draws the disk and its halo with sunHaloSize / sunHaloFalloff, left at Filament's
+    0.545; here the source's own size, its texels' spread removed; it draws the disk and its halo with sunHaloSize / sunHaloFalloff, left at Filament's
     defaults 10 / 80). color x intensity = 683 lm/W x E per channel, as in bake.writers.gltf."""
     E = np.asarray(light["illuminance"], np.float64)
     peak = float(E.max())
     return {"type": "SUN", "direction": [float(-x) for x in light["direction"]],
             "color": [float(x) for x in (E / peak if peak > 0 else np.ones(3))],
-            "intensity": LUMINOUS_EFFICACY * peak, "sunAngularRadius": math.degrees(light["angular_radius"]),
+            "intensity": LUMINOUS_EFFICACY * peak,
+            "sunAngularRadius": math.degrees(light.get("source_radius", light["angular_radius"])),
             "sunHaloSize": 10.0, "sunHaloFalloff": 80.0}
 
 

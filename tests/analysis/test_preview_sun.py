@@ -79,7 +79,7 @@ def test_subgrid_of_one_is_the_grid():
 
 @pytest.fixture(scope="module")
 def sky():
-    env = ingest.load("procedural:sky:size=256")
+    env = ingest.load("procedural:sky:size=512")
     keep = preview.render(env, supersample=2, **SMALL)
     extract = preview.render(env, supersample=2, sun="extract", **SMALL)
     return keep, extract
@@ -119,7 +119,7 @@ def test_unknown_modes_are_config_errors():
 @pytest.mark.slow  # end to end (renders)
 def test_cli_sun_extract(tmp_path):
     out = tmp_path / "p.png"
-    proc = subprocess.run([sys.executable, "-m", "bake", "preview", "procedural:sky:size=128", str(out), "--size", "8",
+    proc = subprocess.run([sys.executable, "-m", "bake", "preview", "procedural:sky:size=512", str(out), "--size", "8",
                            "--columns", "3", "--samples", "16", "--spec-size", "16", "--sun", "extract", "--json"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr

@@ -205,8 +205,10 @@ def test_light_statistics_are_what_the_hole_lost():
     assert np.allclose(L["illuminance"], twin["illuminance"], rtol=1e-6)
     # the disk of that illuminance and radius: E = L pi sin^2 sigma
     assert np.allclose(L["radiance"] * math.pi * math.sin(L["angular_radius"]) ** 2, L["illuminance"], rtol=1e-12)
-    # the true disk: 1 degree; the moment radius (texel spread removed) within a tenth of a texel
-    assert abs(math.degrees(L["angular_radius"]) - SUN_RADIUS) < 0.14
+    # the true disk: 0.5 degree; the moment radius with the texels' spread removed within a tenth of
+    # a texel (0.035 degree), the map's own spread (the light's radius) within half a texel
+    assert abs(math.degrees(L["source_radius"]) - SUN_RADIUS) < 0.035
+    assert 0.0 <= math.degrees(L["angular_radius"]) - SUN_RADIUS < 0.18
     doc = ex.as_json(np.array([0.2126, 0.7152, 0.0722]))
     json.dumps(doc, allow_nan=False)
     Ld = doc["lights"][0]
@@ -283,7 +285,7 @@ def test_sun_at_a_pole_covers_every_column_of_the_top_rows():
     assert (img[0, :, 0] > 100.0).all()
     ex = sun.extract(envmap(img))
     assert len(ex.lights) == 1 and angle_deg(ex.lights[0]["direction"], c) < 0.1
-    assert abs(math.degrees(ex.lights[0]["angular_radius"]) - 2.0) < 0.14
+    assert abs(math.degrees(ex.lights[0]["source_radius"]) - 2.0) < 0.035
     assert_energy(img, ex)
 
 
@@ -353,6 +355,16 @@ def test_very_large_hard_disk_is_not_extracted_and_says_why():
     assert "larger than the compact limit" in ex.refused[0]["reason"]
 
 
+def test_a_disk_over_few_texels_is_refused_as_not_disk_like():
+    """A 2-degree disk on 1.4-degree texels: its texel-centre irradiance at the terminator differs
+    from the disk's by ~4 % of the total (above ENERGY_TOL): refused, the map kept as it is."""
+    c = unit(30.0, 40.0)
+    img = render([(c, 2.0, SUN_RADIANCE * np.ones(3))], h=128, w=256)
+    ex = sun.extract(envmap(img))
+    assert ex.lights == [] and "not disk-like" in ex.refused[0]["reason"]
+    assert np.array_equal(ex.residual.data, envmap(img).data)
+
+
 def test_a_dim_compact_source_is_not_dominant():
     c = unit(30.0, 60.0)
     img = render([(c, 0.5, 200.0 * np.ones(3))])  # far above the sky, but ~1 % of the power
@@ -364,11 +376,11 @@ def test_a_cube_input_is_searched_as_a_latlong():
     from bake.resample import resample
 
     c = unit(25.0, 130.0)
-    img = render([(c, 2.0, SUN_RADIANCE * np.ones(3))], h=256, w=512)
-    cube = resample(envmap(img), "cube", 96)
+    img = render([(c, SUN_RADIUS, SUN_RADIANCE * np.ones(3))])
+    cube = resample(envmap(img), "cube", 192)
     ex = sun.extract(cube)
-    assert ex.residual.layout == "latlong" and len(ex.lights) == 1
-    # through a resampling (texels of ~1 degree): within a tenth of a texel
+    assert ex.residual.layout == "latlong" and len(ex.lights) == 1, ex.refused
+    # through a resampling (texels of ~0.5 degree): within a fifth of a texel
     assert angle_deg(ex.lights[0]["direction"], c) < 0.1
 
 
@@ -389,7 +401,7 @@ def run(*args):
 
 def test_cli_writes_the_json_and_the_residual(tmp_path):
     out, res = tmp_path / "sun.json", tmp_path / "residual.exr"
-    code, stdout, err = run("procedural:sky:size=256", str(out), "--residual", str(res))
+    code, stdout, err = run("procedural:sky:size=512", str(out), "--residual", str(res))
     assert code == 0, err
     doc = json.loads(out.read_text())
     assert len(doc["lights"]) == 1 and doc["lights"][0]["luminous_efficacy_lm_per_w"] == 683.0
@@ -445,4 +457,4 @@ def test_filament_sun_parameters():
     f = L["filament"]
     assert f["type"] == "SUN" and angle_deg(-np.array(f["direction"]), c) < 0.1  # Filament: where the light goes
     assert np.allclose(np.array(f["color"]) * f["intensity"], 683.0 * np.array(L["illuminance_rgb"]), rtol=1e-12)
-    assert f["sunAngularRadius"] == pytest.approx(L["angular_radius_deg"])
+    assert f["sunAngularRadius"] == pytest.approx(L["source_radius_deg"])

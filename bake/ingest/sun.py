@@ -30,7 +30,9 @@ What is found
          direction     d = m_Y / |m_Y|,  m = sum p l   (the vector irradiance; l = texel direction)
          illuminance   E_c = m_c . d      (at normal incidence; equals sum_l max(n.l, 0) p_c for
                                            n = d while the hole is above n's horizon)
-         radius        sigma: 1 - cos sigma = 2 <1 - l.d>_p  (a uniform cap of radius sigma has
+         radius        sigma: fitted (fit_radius) among radii around the moments below, the disk
+                       whose irradiance best matches what it replaces (terminators included);
+                       the moments: 1 - cos sigma = 2 <1 - l.d>_p  (a uniform cap of radius sigma has
                        <1 - cos> = (1 - cos sigma) / 2: the moment gives the disk of the same spread),
                        at least SIGMA_MIN (the disk of the map's spread: it matches the map's
                        irradiance at the terminator); source_radius: the same less the texels' own
@@ -77,6 +79,7 @@ MIN_FRACTION = 0.10  # a source holds at least this share of the environment's l
 MAX_SOURCES = 4  # lights extracted at most
 MAX_CANDIDATES = 12  # candidates examined at most (extracted or refused)
 ENERGY_TOL = 0.005  # a light's disk reproduces what it replaces within this share of the total irradiance
+RADIUS_CANDIDATES = 13  # radii fit_radius tries (geometric steps)
 MISS_FLOOR = 1e-2  # disk_miss's denominator at least this share of the irradiance facing the light
 CORE_KEEP = 0.95  # the region: the tightest core above a threshold keeping this share of the excess
 MAX_STEPS = 40  # thresholds tried per candidate (the gap to the peak halves 2^-40 at the last)
@@ -317,7 +320,36 @@ def block_means(img, omega_rows, block=BLOCK):
     return P / O[..., None], D, O
 
 
+def fit_radius(light, p, dirs, img, omega_rows, rho_hole, luma):
+    """Set the light's angular radius (and radiance, E fixed) to the disk that best reproduces the
+    irradiance of what it replaces (disk_miss), among RADIUS_CANDIDATES radii from half the source
+    radius to 1.5 x the map's spread; returns that disk's miss."""
+    lo = max(SIGMA_MIN, 0.5 * light["source_radius"])
+    hi = max(1.5 * light["angular_radius"], lo * 1.01)
+    cands = np.unique(np.concatenate([np.geomspace(lo, hi, RADIUS_CANDIDATES),
+                                      [light["source_radius"], light["angular_radius"]]]))
+    parts = disk_miss_parts(light, p, dirs, img, omega_rows, rho_hole, luma)
+    misses = [disk_miss_at(parts, light, float(c), luma) for c in cands]
+    k = int(np.argmin(misses))  # ties: the smallest radius (np.unique sorts)
+    light["angular_radius"] = float(cands[k])
+    light["radiance"] = np.asarray(light["illuminance"]) / (math.pi * math.sin(light["angular_radius"]) ** 2)
+    return float(misses[k])
+
+
+def disk_miss_at(parts, light, sigma, luma):
+    nrm, removed, floor_total = parts
+    trial = dict(light, angular_radius=sigma, radiance=np.asarray(light["illuminance"]) / (math.pi * math.sin(sigma) ** 2))
+    disk = disk_irradiance(trial, nrm) @ luma
+    return float(np.max(np.abs(removed - disk) / floor_total))
+
+
 def disk_miss(light, p, dirs, img, omega_rows, rho_hole, luma):
+    """disk_miss_parts + disk_miss_at for the light's own radius."""
+    return disk_miss_at(disk_miss_parts(light, p, dirs, img, omega_rows, rho_hole, luma), light,
+                        float(light["angular_radius"]), luma)
+
+
+def disk_miss_parts(light, p, dirs, img, omega_rows, rho_hole, luma):
     """How far the light's disk misses the irradiance of what it replaces, p (N, 3) at the texel
     centres dirs (N, 3) (the quadrature of bake's irradiance products and of the tests),
     as a share of the whole map's irradiance: max over normals around its terminator (and facing
@@ -336,12 +368,11 @@ def disk_miss(light, p, dirs, img, omega_rows, rho_hole, luma):
     pY = p @ luma
     # img still holds what p removes: its blocks give E_total with the source in place
     removed = np.maximum(nrm @ dirs.T, 0.0) @ pY
-    disk = disk_irradiance(light, nrm) @ luma
     M, D, O = block_means(img, omega_rows)
     total = np.maximum(nrm @ D.reshape(-1, 3).T, 0.0) @ ((M.reshape(-1, 3) @ luma) * O.reshape(-1))
     # relative to max(E_total, MISS_FLOOR x E_total facing the light): a normal that sees nothing
     # (a black sky behind the light) counts its error against what the light gives, not against 0
-    return float(np.max(np.abs(removed - disk) / np.maximum(total, MISS_FLOOR * max(total[-1], 1e-300))))
+    return nrm, removed, np.maximum(total, MISS_FLOOR * max(total[-1], 1e-300))
 
 
 # ------------------------------------------------------------------------------------ extraction
@@ -521,7 +552,7 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             continue
         a_phi = 2.0 * math.pi / w * np.sin(np.pi * (gr + 0.5) / h)
         L = light_from_removed(p, hdirs, luma, (texel * texel + a_phi * a_phi) / 12.0)
-        miss = disk_miss(L, p, hdirs, cur, om_rows, rho_hole, luma)
+        miss = fit_radius(L, p, hdirs, cur, om_rows, rho_hole, luma)
         if miss > ENERGY_TOL:
             why = (f"not disk-like: a disk of its radius ({math.degrees(L['angular_radius']):.2f} degrees) misses its "
                    f"irradiance by {100 * miss:.3g} % of the total near its terminator (expected at most "

@@ -86,18 +86,18 @@ def command(src, out, to, size, density, exposure, fmt, bc6h, overrange, as_json
     files = product.write(out, arrays, meta, {"pixel_format": fmt, "bc6h": bc6h, "overrange": overrange,
                                               "exposure": exposure})
     t3 = time.perf_counter()
-    before, after = env.mean_radiance(), result.mean_radiance()
-    summary = {
-        "input": src,
-        "from": env.layout,
-        "to": to,
-        "size": size,
-        "files": files,
-        "mean_radiance_in": before.tolist(),
-        "mean_radiance_out": after.tolist(),
-        "seconds": {"read": round(t1 - t0, 4), "resample": round(t2 - t1, 4), "write": round(t3 - t2, 4)},
-    }
-    if as_json:
+    if as_json:  # the means only where they are printed: ~70 ms each for a 2k map
+        before, after = env.mean_radiance(), result.mean_radiance()
+        summary = {
+            "input": src,
+            "from": env.layout,
+            "to": to,
+            "size": size,
+            "files": files,
+            "mean_radiance_in": before.tolist(),
+            "mean_radiance_out": after.tolist(),
+            "seconds": {"read": round(t1 - t0, 4), "resample": round(t2 - t1, 4), "write": round(t3 - t2, 4)},
+        }
         click.echo(json.dumps(summary, indent=2))
     else:
         click.echo(f"{src} ({env.layout} {env.width}x{env.height}) -> {', '.join(files)} ({to} {size}) in {t3 - t0:.2f} s")

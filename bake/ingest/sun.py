@@ -79,6 +79,7 @@ MIN_FRACTION = 0.10  # a source holds at least this share of the environment's l
 MAX_SOURCES = 4  # lights extracted at most
 MAX_CANDIDATES = 12  # candidates examined at most (extracted or refused)
 ENERGY_TOL = 0.005  # a light's disk reproduces what it replaces within this share of the total irradiance
+DENOM_BLOCKS = 64  # the disk check's denominator: the map by blocks, this many block rows
 RADIUS_CANDIDATES = 13  # radii fit_radius tries (geometric steps)
 MISS_FLOOR = 1e-2  # disk_miss's denominator at least this share of the irradiance facing the light
 CORE_KEEP = 0.95  # the region: the tightest core above a threshold keeping this share of the excess
@@ -305,19 +306,19 @@ def harmonic_fill(img, c, rho_hole, hole_dirs):
             + (vals[y0 + 1, x0] * (1 - tx) + vals[y0 + 1, x0 + 1] * tx) * ty)
 
 
-def block_means(img, omega_rows, block=BLOCK):
-    """Omega-weighted block means (hb, wb, 3) of img (h, w, 3), their directions (hb, wb, 3) and
-    solid angles (hb, wb) (a partial last block row / column is dropped)."""
-    h, w = img.shape[:2]
-    b = max(1, min(block, h, w))
+def luminance_blocks(Y, omega_rows, blocks_across=DENOM_BLOCKS):
+    """The luminous power per block (hb, wb) of a lat-long's Y (h, w), blocks of b x b texels with
+    b = max(1, h // blocks_across) (a partial last block row / column is dropped), their
+    Omega-weighted directions (hb, wb, 3) and b. The disk check's denominator."""
+    h, w = Y.shape
+    b = max(1, h // blocks_across)
     hb, wb = h // b, w // b
     om = omega_rows[: hb * b]
-    P = (img[: hb * b, : wb * b].astype(np.float64) * om[:, None, None]).reshape(hb, b, wb, b, 3).sum(axis=(1, 3))
-    rows = np.arange(hb * b).reshape(hb, b)
-    cols = np.arange(wb * b).reshape(wb, b)
-    D = latlong_dirs(rows.mean(axis=1)[:, None], cols.mean(axis=1)[None, :], h, w)
-    O = np.broadcast_to(om.reshape(hb, b).sum(axis=1)[:, None] * b, (hb, wb))
-    return P / O[..., None], D, O
+    rowsum = Y[: hb * b, : wb * b].reshape(hb, b, wb, b).sum(axis=3, dtype=np.float64)
+    P = (rowsum * om.reshape(hb, b)[:, :, None]).sum(axis=1)
+    rows = np.arange(hb * b).reshape(hb, b).mean(axis=1)
+    cols = np.arange(wb * b).reshape(wb, b).mean(axis=1)
+    return P, latlong_dirs(rows[:, None], cols[None, :], h, w), b
 
 
 def fit_radius(light, p, dirs, img, omega_rows, rho_hole, luma):
@@ -353,9 +354,9 @@ def disk_miss_parts(light, p, dirs, img, omega_rows, rho_hole, luma):
     """How far the light's disk misses the irradiance of what it replaces, p (N, 3) at the texel
     centres dirs (N, 3) (the quadrature of bake's irradiance products and of the tests),
     as a share of the whole map's irradiance: max over normals around its terminator (and facing
-    it) of |E_removed - E_disk| / E_total, luminance. E_total: img (the map before this light's removal, the source in place) read by
-    blocks of BLOCK texels (a denominator: its ~1e-3 error moves the ratio by ~1e-6), at least
-    MISS_FLOOR x E_total facing the light."""
+    it) of |E_removed - E_disk| / E_total, luminance. E_total: the map with its sources in place,
+    its hole's texels exactly and the rest by luminance_blocks (h / DENOM_BLOCKS texels a side: a smooth sky's irradiance to ~1e-3, a
+    denominator), at least MISS_FLOOR x E_total facing the light."""
     from bake.brdf.sampling import orthonormal_basis
 
     d = np.asarray(light["direction"], np.float64)
@@ -368,8 +369,15 @@ def disk_miss_parts(light, p, dirs, img, omega_rows, rho_hole, luma):
     pY = p @ luma
     # img still holds what p removes: its blocks give E_total with the source in place
     removed = np.maximum(nrm @ dirs.T, 0.0) @ pY
-    M, D, O = block_means(img, omega_rows)
-    total = np.maximum(nrm @ D.reshape(-1, 3).T, 0.0) @ ((M.reshape(-1, 3) @ luma) * O.reshape(-1))
+    # img: (block power, block directions, block size, hole rows, hole cols, hole luminance (N,)):
+    # the map with its sources in place by blocks, the hole's own texels exactly
+    P, D, b, gr, gc, yh = img
+    P = P.copy()
+    bi, bj = gr // b, gc // b
+    inside = (bi < P.shape[0]) & (bj < P.shape[1])
+    om = omega_rows[gr]
+    np.subtract.at(P, (bi[inside], bj[inside]), (yh * om)[inside])
+    total = np.maximum(nrm @ D.reshape(-1, 3).T, 0.0) @ P.reshape(-1) + np.maximum(nrm @ dirs.T, 0.0) @ (yh * om)
     # relative to max(E_total, MISS_FLOOR x E_total facing the light): a normal that sees nothing
     # (a black sky behind the light) counts its error against what the light gives, not against 0
     return nrm, removed, np.maximum(total, MISS_FLOOR * max(total[-1], 1e-300))
@@ -453,6 +461,7 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
                 "min_fraction": float(min_fraction), "seed_contrast": float(seed_contrast),
                 "max_sources": int(max_sources), "margin_texels": MARGIN_TEXELS}
     residual = None  # a copy, made at the first extraction
+    blocks = None
     lights, refused = [], []
     ymax = float(Y.max()) if Y.size else 0.0
     # a black sky (B = 0): any texel above a millionth of the peak may seed
@@ -502,10 +511,18 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
                 return float(((wY - B) * wom)[r].sum())
 
             keep = CORE_KEEP * excess(region[0])
+            # the region only shrinks: label inside its bounding box (whole rows if it crosses the seam)
+            rr = np.nonzero(region[0].any(axis=1))[0]
+            cc = np.nonzero(region[0].any(axis=0))[0]
+            r0, r1 = max(int(rr[0]) - 1, 0), min(int(rr[-1]) + 2, wY.shape[0])
+            wrap = full and (cc[0] == 0 or cc[-1] == wY.shape[1] - 1)
+            c0, c1 = (0, wY.shape[1]) if wrap else (max(int(cc[0]) - 1, 0), min(int(cc[-1]) + 2, wY.shape[1]))
+            sY = wY[r0:r1, c0:c1]
             for step2 in range(step + 1, MAX_STEPS):
                 T = min(seed * 2.0 ** step2, peak - (peak - seed) / 2.0 ** step2)
-                lab = label_sphere(wY >= T, full, full and rows[0] == 0, full and rows[-1] == h - 1)
-                reg = lab == lab[ir, ic]
+                lab = label_sphere(sY >= T, wrap, wrap and rows[r0] == 0, wrap and rows[r1 - 1] == h - 1)
+                reg = np.zeros_like(region[0])
+                reg[r0:r1, c0:c1] = lab == lab[ir - r0, ic - c0]
                 if not reg[ir, ic] or excess(reg) < keep:
                     break
                 pw = (wY * wom)[reg]
@@ -552,7 +569,9 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             continue
         a_phi = 2.0 * math.pi / w * np.sin(np.pi * (gr + 0.5) / h)
         L = light_from_removed(p, hdirs, luma, (texel * texel + a_phi * a_phi) / 12.0)
-        miss = fit_radius(L, p, hdirs, cur, om_rows, rho_hole, luma)
+        if blocks is None:  # the denominator of the disk check: the original map by blocks, once
+            blocks = luminance_blocks(Y, om_rows)
+        miss = fit_radius(L, p, hdirs, (*blocks, gr, gc, orig @ luma), om_rows, rho_hole, luma)
         if miss > ENERGY_TOL:
             why = (f"not disk-like: a disk of its radius ({math.degrees(L['angular_radius']):.2f} degrees) misses its "
                    f"irradiance by {100 * miss:.3g} % of the total near its terminator (expected at most "

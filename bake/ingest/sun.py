@@ -481,13 +481,21 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             break
         peak = float(Y[pr, pc]) if residual is None else float(luminance(residual[pr, pc], luma))
         cdir = latlong_dirs(pr, pc, h, w)
-        rows, cols, full = cap_window(cdir, 2.0 * rmax + 4.0 * texel, h, w)
+        rows, cols, full = cap_window(cdir, rmax + 4.0 * texel, h, w)
         cur = img if residual is None else residual
         wimg = cur[rows][:, cols].astype(np.float64)
         wY = wimg @ luma
         wdirs = latlong_dirs(rows[:, None], cols[None, :], h, w)
         wom = np.broadcast_to(om_rows[rows][:, None], wY.shape)
         ir, ic = int(np.searchsorted(rows, pr)), int(np.nonzero(cols == pc)[0][0])
+        # the window's edge (not a pole's row, nor the seam of whole rows): a region touching it is
+        # cut by the window, so it is not known to fit
+        edge = np.zeros(wY.shape, bool)
+        edge[0, :] |= rows[0] != 0
+        edge[-1, :] |= rows[-1] != h - 1
+        if not full:
+            edge[:, 0] = edge[:, -1] = True
+        ew = (wY - B) * wom
         region, first_size = None, None
         for step in range(MAX_STEPS):
             # doubling from the seed while far below the peak, then halving the gap to the peak: a
@@ -501,14 +509,14 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             rho = float(np.arccos(np.clip(wdirs[reg] @ cen, -1.0, 1.0)).max())
             if first_size is None:
                 first_size = (float(wom[reg].sum()), rho)
-            if rho + margin <= rmax:
+            if rho + margin <= rmax and not (reg & edge).any():
                 region = (reg, cen, rho)
                 break
         if region is not None:
             # then the tightest core that keeps CORE_KEEP of the fitting region's excess over the sky
             # (a sun's faint wide glow stays in the residual: a smaller hole, a truer disk)
             def excess(r):
-                return float(((wY - B) * wom)[r].sum())
+                return float(ew[r].sum())
 
             keep = CORE_KEEP * excess(region[0])
             # the region only shrinks: label inside its bounding box (whole rows if it crosses the seam)
@@ -541,8 +549,15 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
         rho_hole = rho + margin
         cosang = wdirs @ cen
         hole = cosang >= math.cos(rho_hole)
-        ring = (cosang < math.cos(rho_hole)) & (cosang >= math.cos(2.0 * rho_hole + margin))
-        ring_med = float(np.median(wY[ring])) if ring.any() else 0.0
+        ring_r = 2.0 * rho_hole + margin
+        if ring_r <= rmax + 3.0 * texel:  # inside the window
+            ring = (cosang < math.cos(rho_hole)) & (cosang >= math.cos(ring_r))
+            ring_Y = wY[ring]
+        else:  # its own window
+            qr, qc, _ = cap_window(cen, ring_r, h, w)
+            qcos = latlong_dirs(qr[:, None], qc[None, :], h, w) @ cen
+            ring_Y = (cur[qr][:, qc].astype(np.float64) @ luma)[(qcos < math.cos(rho_hole)) & (qcos >= math.cos(ring_r))]
+        ring_med = float(np.median(ring_Y)) if ring_Y.size else 0.0
         core = float((wY * wom)[reg].sum() / wom[reg].sum())
         contrast = core / ring_med if ring_med > 0.0 else math.inf
         if contrast < min_contrast:

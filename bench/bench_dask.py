@@ -104,10 +104,16 @@ def run(root, env, cfgs, tag, extra):
     out, cache = root / f"out-{tag}", root / f"cache-{tag}"
     shutil.rmtree(out, ignore_errors=True)
     shutil.rmtree(cache, ignore_errors=True)
-    t0 = time.perf_counter()
-    r = subprocess.run([*BAKE, "batch", *map(str, cfgs), "--out", str(out), "--cache-dir", str(cache), "-q", *extra],
-                       capture_output=True, text=True, env=env, cwd=root)
-    dt = time.perf_counter() - t0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        r = subprocess.run([*BAKE, "batch", *map(str, cfgs), "--out", str(out), "--cache-dir", str(cache), "-q", *extra],
+                           capture_output=True, text=True, env=env, cwd=root)
+        dt = time.perf_counter() - t0
+        # other people edit this working tree: a module edited between the client's keys and a
+        # worker's start is refused by the code-version check; run again (fresh workers)
+        if "runs other bake code than the client" not in r.stderr:
+            break
+        print(f"  {tag}: the source tree changed during the run; again", file=sys.stderr, flush=True)
     if r.returncode != 0:
         sys.exit(f"bench_dask: {tag} failed:\n{r.stderr}")
     return dt, digest(out)

@@ -391,6 +391,7 @@ class Cluster:
         try:
             self.cluster = distributed.LocalCluster(
                 n_workers=self.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                scheduler_kwargs={"dashboard_address": ":0"},  # its HTTP server on a free port: no warning if 8787 is taken
                 local_directory=self.tmp, resources={MEMORY: self.memory}, silence_logs=logging.CRITICAL,
                 preload=[__name__], env={"BAKE_THREADS": str(self.threads)})
             self.client = distributed.Client(self.cluster, set_as_default=False)

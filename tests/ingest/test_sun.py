@@ -458,3 +458,24 @@ def test_filament_sun_parameters():
     assert f["type"] == "SUN" and angle_deg(-np.array(f["direction"]), c) < 0.1  # Filament: where the light goes
     assert np.allclose(np.array(f["color"]) * f["intensity"], 683.0 * np.array(L["illuminance_rgb"]), rtol=1e-12)
     assert f["sunAngularRadius"] == pytest.approx(L["source_radius_deg"])
+
+
+def test_a_config_source_can_extract_its_sun(tmp_path):
+    """`sun = "extract"` (schema + graph.load_source): the source's products read the residual; the
+    key of the source changes with it."""
+    from bake.pipeline import config, graph
+
+    base = {"sources": {"sky": {"input": "procedural:sky:size=512"}},
+            "products": {"c": {"type": "convert", "source": "sky", "to": "latlong", "size": 64, "output": "c.exr"}}}
+    keep = config.from_dict(base, tmp_path / "c.toml", output_dir=tmp_path / "out")
+    base["sources"]["sky"]["sun"] = "extract"
+    ext = config.from_dict(base, tmp_path / "c.toml", output_dir=tmp_path / "out")
+    nk, ne = graph.build(keep), graph.build(ext)
+    assert nk["source:sky"].key != ne["source:sky"].key and nk["c"].key != ne["c"].key
+    env_k = graph.load_source(keep, nk["source:sky"])
+    env_e = graph.load_source(ext, ne["source:sky"])
+    assert len(env_e.meta["sun_lights"]) == 1 and "sun_lights" not in env_k.meta
+    assert env_e.data.max() < 1e-3 * env_k.data.max()  # the sun is out of the residual
+    base["sources"]["sky"]["sun"] = "remove"
+    with pytest.raises(Exception, match="sun"):
+        config.from_dict(base, tmp_path / "c.toml", output_dir=tmp_path / "out")

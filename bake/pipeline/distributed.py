@@ -359,6 +359,10 @@ class Cluster:
         self._config = dask.config.set({
             "temporary-directory": self.tmp,  # spill and lock files of everything started here
             "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,  # a LocalCluster's scheduler (in-process)
+            # a LocalCluster's workers get the environment of a local pool's workers: none of Dask's
+            # MALLOC_TRIM_THRESHOLD_ (which gives freed memory back at once, so every large numpy
+            # array is faulted in again) and single-thread BLAS settings
+            "distributed.nanny.pre-spawn-environ": {},
         })
         self._config.__enter__()
         try:

@@ -496,6 +496,7 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
         if not full:
             edge[:, 0] = edge[:, -1] = True
         ew = (wY - B) * wom
+        wp = wY * wom
         region, first_size = None, None
         for step in range(MAX_STEPS):
             # doubling from the seed while far below the peak, then halving the gap to the peak: a
@@ -503,7 +504,7 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
             T = min(seed * 2.0 ** step, peak - (peak - seed) / 2.0 ** step)
             lab = label_sphere(wY >= T, full, full and rows[0] == 0, full and rows[-1] == h - 1)
             reg = lab == lab[ir, ic]
-            pw = (wY * wom)[reg]
+            pw = wp[reg]
             cen = (pw[:, None] * wdirs[reg]).sum(axis=0)
             cen /= np.linalg.norm(cen)
             rho = float(np.arccos(np.clip(wdirs[reg] @ cen, -1.0, 1.0)).max())
@@ -533,7 +534,7 @@ def extract(env: EnvMap, max_radius_deg=MAX_RADIUS_DEG, min_contrast=MIN_CONTRAS
                 reg[r0:r1, c0:c1] = lab == lab[ir - r0, ic - c0]
                 if not reg[ir, ic] or excess(reg) < keep:
                     break
-                pw = (wY * wom)[reg]
+                pw = wp[reg]
                 cen = (pw[:, None] * wdirs[reg]).sum(axis=0)
                 cen /= np.linalg.norm(cen)
                 region = (reg, cen, float(np.arccos(np.clip(wdirs[reg] @ cen, -1.0, 1.0)).max()))

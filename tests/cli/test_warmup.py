@@ -51,7 +51,7 @@ def test_a_copied_cache_is_reused_or_rebuilt(tmp_path):
     """A: cold run compiles. B = a copy of A (same machine kind): nothing compiled. C = a copy whose
     objects carry another target hash (what another CPU kind leaves): the run succeeds, its own
     objects are compiled beside the foreign ones, and the output bytes are the same."""
-    argv = ["convert", "procedural:sky:size=16", "out.exr", "--to", "cube", "--size", "8"]
+    argv = ["irradiance", "procedural:sky:size=16", "out.json", "--basis", "sh2"]  # one kernel module
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     for d in (a, b, c):
         (d / "work").mkdir(parents=True)
@@ -75,7 +75,7 @@ def test_a_copied_cache_is_reused_or_rebuilt(tmp_path):
     r = _run(c, argv, c / "work")
     assert r.returncode == 0 and "error" not in r.stderr, r.stderr
     assert _objects(c) >= foreign | built  # its own objects compiled, the foreign ones left alone
-    assert (c / "work" / "out.exr").read_bytes() == (a / "work" / "out.exr").read_bytes()
+    assert (c / "work" / "out.json").read_bytes() == (a / "work" / "out.json").read_bytes()
 
 
 def test_a_stamp_with_the_same_key_and_every_module_present_means_warm(tmp_path):

@@ -92,7 +92,9 @@ SUN_MODES = ("keep", "extract")  # --sun: the environment as it is, or its sun a
 # Lambert by the exact horizon-clipped disk irradiance (bake.ingest.sun.disk_irradiance, Snyder 1996);
 # r = 0 is the mirror: F(n.v) L where R falls inside the disk.
 SUN_SHADINGS = ("representative_point",)
-LOOKUPS = ("plain",)  # how the split sum reads the chain: plain = L_pre(R, lod(r)) (read_chain)
+# how the split sum reads the chain: plain = L_pre(R, lod(r)) (read_chain); fitted = the fitted
+# lookup of bake.products.lookup (its default table, fitted once and cached: `bake lookup`)
+LOOKUPS = ("plain", "fitted")
 
 
 # ---------------------------------------------------------------------------- geometry
@@ -290,9 +292,16 @@ def sphere_errors(split, brute, mask, col, row, columns, rows=2, nov=None, noise
 
 def specular_lookup(chain, R, n, nov, roughness, lookup="plain"):
     """What the shader reads from the prefiltered chain for reflection rays R (P, 3) of normals n
-    (P, 3) at n.v `nov` (P,) and one roughness: `plain` = L_pre(R, lod(r)) (read_chain)."""
+    (P, 3) at n.v `nov` (P,) and one roughness: `plain` = L_pre(R, lod(r)) (read_chain); `fitted` =
+    bake.products.lookup.prefiltered with its cached default table (per (n.v, r) a direction bent
+    from R towards n and a lod offset; docs/lookup.md)."""
     if lookup == "plain":
         return read_chain(chain, R, roughness)
+    if lookup == "fitted":
+        from bake.products import lookup as fitted
+
+        # the view is +Z (the orthographic camera); the table bends R towards n and offsets the lod
+        return fitted.prefiltered(chain, n, np.array([0.0, 0.0, 1.0]), roughness, fitted.cached_table())
     raise ConfigError("--lookup", f"unknown lookup {lookup!r} (expected one of {', '.join(LOOKUPS)})")
 
 

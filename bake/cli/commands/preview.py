@@ -47,7 +47,9 @@ EXTS = (".png", ".exr")
 @click.option("--sun-shading", type=click.Choice(preview.SUN_SHADINGS), default="representative_point",
               show_default=True, help="How the split sum shades an extracted sun's GGX lobe.")
 @click.option("--lookup", type=click.Choice(preview.LOOKUPS), default="plain", show_default=True,
-              help="How the split sum reads the prefiltered chain (plain: L_pre(R, lod(r))).")
+              help="How the split sum reads the prefiltered chain: plain L_pre(R, lod(r)); fitted: the fitted "
+                   "lookup of `bake lookup` (a direction bent towards n and a lod offset per n.v and roughness; "
+                   "its default table is fitted once, ~20 s, then cached).")
 @click.option("--json", "json_out", is_flag=False, flag_value="-", default=None, metavar="[FILE]",
               help="Per-sphere errors and settings as JSON: on stdout, or into FILE.")
 @overrange_option

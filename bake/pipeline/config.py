@@ -138,6 +138,8 @@ def from_dict(data, path="config", output_dir=None, source_override=None) -> Con
 
         planned = planner.plan(data["scene"], sources, where=path, base_dir=base)
         products, outputs, decisions = planned.products, planned.outputs, planned.decisions
+        for sname, over in (planned.sources or {}).items():  # e.g. sun = "keep" where no material sees it
+            sources[sname] = {**sources[sname], **over}
     elif has_products:
         products, outputs = data.get("products", {}), data.get("outputs", {})
     else:

@@ -19,6 +19,9 @@ planner derives products from what the scene's materials, lights and targets cal
   background         the environment is seen directly (a sky box)       scene.background is false
   target:<name>      each engine target in scene.targets                the scene is diffuse-only (the
                                                                         engine files need a chain)
+  sun (a source's    the source says sun = "extract" and a material     every material is diffuse-only
+  setting)           has a specular lobe at roughness <= 0.75: the      or rougher than 0.75: the source
+                     products read the residual (bake.ingest.sun)       is read whole (sun = "keep")
 
 "No sharp mips": with the chain's mip <-> roughness mapping r(l), the first level kept is the
 last one with r(l) <= the smallest roughness of any material using the lobe, so a renderer
@@ -67,6 +70,7 @@ class Plan:
     products: dict
     outputs: dict
     decisions: list
+    sources: dict = None  # {source: settings it overrides}: the planner's say on a source (sun)
 
 
 def _range(value, default=(0.0, 1.0)):
@@ -216,6 +220,7 @@ def plan(scene, sources, where="config", base_dir=None) -> Plan:
     engine = [t for t in targets if t != "exr"]
 
     products, outputs, decisions = {}, {}, []
+    source_overrides = {}
 
     def need(name, kind, reason, settings):
         if "overrange" in scene and "output" in settings and settings["type"] in ("convert", "specular", "irradiance"):
@@ -329,6 +334,29 @@ def plan(scene, sources, where="config", base_dir=None) -> Plan:
     else:
         skip("background", "convert", "the environment is not seen directly (scene.background = false)")
 
+    # -------------------------------------------------------------- the sun of the scene's source
+    # A source that says sun = "extract" (bake.ingest.sun) has its compact dominant sources turned
+    # into analytic lights only when a material would see the difference (sun_matters: a specular
+    # lobe at roughness <= SUN_MATTERS_ROUGHNESS); whether the map holds such a source is only
+    # known when it is read, so the plan states the material side and the bake the rest.
+    src_settings = sources.get(src, {}) if isinstance(sources, dict) else {}
+    if src_settings.get("sun") == "extract":
+        from bake.ingest.sun import SUN_MATTERS_ROUGHNESS, sun_matters
+
+        # a stand-in light (found or not is the bake's to say): the rule's material side
+        matters, why = sun_matters(mats, {"fraction": 0.0}) if env_light else (False, "no environment light")
+        if matters:
+            sharp = why.split(":")[0]
+            decisions.append(Decision("sun", "source", True,
+                                      f"source {src} says sun = \"extract\" and {sharp} (specular at roughness <= "
+                                      f"{SUN_MATTERS_ROUGHNESS:g}) would see the split sum spread a sun: its compact "
+                                      "dominant sources become analytic lights (if the map holds any), the products "
+                                      "read the residual", {"source": src, "sun": "extract"}))
+        else:
+            source_overrides[src] = {"sun": "keep"}
+            decisions.append(Decision("sun", "source", False,
+                                      f"source {src} says sun = \"extract\", but {why}: the map is kept whole"))
+
     # -------------------------------------------------------------- scene products (glTF scene)
     for name, prod in scene_products().items():
         needed, reason, settings = prod.plan_scene(sc, scene, src, env_light)
@@ -354,4 +382,4 @@ def plan(scene, sources, where="config", base_dir=None) -> Plan:
     if not products:
         raise ConfigError(where, "scene: the scene needs no product (no environment light, no area lights on specular "
                                  "materials); nothing to bake")
-    return Plan(products, outputs, decisions)
+    return Plan(products, outputs, decisions, source_overrides)

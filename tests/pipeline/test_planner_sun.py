@@ -1,0 +1,46 @@
+"""The planner and a source's `sun = "extract"` (bake.ingest.sun.sun_matters): extraction runs only
+when a scene's material would see the split sum spread a sun, and `bake plan` says so either way;
+where no material would, the source is read whole (the plan overrides it to sun = "keep")."""
+
+from bake.pipeline import config as C
+from bake.pipeline import planner
+
+
+def _decisions(plan):
+    return {d.name: d for d in plan.decisions}
+
+
+def test_smooth_metal_keeps_the_extraction():
+    sources = {"sky": {"input": "procedural:sky", "sun": "extract"}}
+    plan = planner.plan({"materials": [{"name": "chrome", "roughness": [0.2, 0.2], "metal": True}]}, sources)
+    d = _decisions(plan)["sun"]
+    assert d.needed and "chrome" in d.reason and "extract" in d.reason
+    assert not plan.sources  # the source stays as the config says
+
+
+def test_diffuse_or_rough_scenes_read_the_map_whole():
+    sources = {"sky": {"input": "procedural:sky", "sun": "extract"}}
+    for mats, why in (([{"name": "plaster", "diffuse_only": True}], "diffuse-only"),
+                      ([{"name": "rubber", "roughness": [0.9, 1.0]}], "rougher than 0.75")):
+        plan = planner.plan({"materials": mats}, sources)
+        d = _decisions(plan)["sun"]
+        assert not d.needed and why in d.reason, d.reason
+        assert plan.sources == {"sky": {"sun": "keep"}}
+
+
+def test_no_sun_key_no_decision():
+    plan = planner.plan({"materials": [{"name": "chrome", "roughness": [0.2, 0.2], "metal": True}]},
+                        {"sky": {"input": "procedural:sky"}})
+    assert "sun" not in _decisions(plan)
+
+
+def test_config_applies_the_plans_override(tmp_path):
+    """Through a whole config: the resolved source of a diffuse-only scene says sun = "keep"."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[sources.sky]\ninput = "procedural:sky"\nsun = "extract"\n\n'
+                   '[scene]\nmaterials = [{name = "plaster", diffuse_only = true}]\n')
+    c = C.load(cfg)
+    assert c.sources["sky"]["sun"] == "keep"
+    cfg.write_text('[sources.sky]\ninput = "procedural:sky"\nsun = "extract"\n\n'
+                   '[scene]\nmaterials = [{name = "chrome", metal = true, roughness = [0.1, 0.3]}]\n')
+    assert C.load(cfg).sources["sky"]["sun"] == "extract"

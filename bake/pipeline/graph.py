@@ -215,6 +215,9 @@ def write_target(node, entries, folder):
     else:  # the source's own SH, stored with the chain
         sh = _load_npz(spec_entry).get("sh")
     extra = {"intensity": o["intensity"]} if o["target"] == "gltf" else {}
+    suns = spec_info["meta"].get("sun_lights")
+    if suns and o["target"] == "gltf":  # the extracted sun as KHR_lights_punctual beside the IBL
+        extra["suns"] = suns
     write_for_target(out, o["target"], chain.arrays(), irradiance_sh=sh, roughness=chain.roughness,
                      overrange=o["overrange"], **extra)
     return {"node": node.name, "kind": "target", "settings": o}

@@ -44,3 +44,32 @@ def test_config_applies_the_plans_override(tmp_path):
     cfg.write_text('[sources.sky]\ninput = "procedural:sky"\nsun = "extract"\n\n'
                    '[scene]\nmaterials = [{name = "chrome", metal = true, roughness = [0.1, 0.3]}]\n')
     assert C.load(cfg).sources["sky"]["sun"] == "extract"
+
+
+def test_extracted_sun_reaches_the_gltf_target(tmp_path):
+    """sun = "extract" in a config run: the glTF target carries the extracted sun as a
+    KHR_lights_punctual directional light beside EXT_lights_image_based (the chain's meta brings
+    the residual's lights to the target), and the same config without it has no punctual light."""
+    import json
+    import struct
+
+    from bake.pipeline import scheduler
+
+    def glb_json(path):
+        data = path.read_bytes()
+        jlen = struct.unpack_from("<I", data, 12)[0]
+        return json.loads(data[20:20 + jlen])
+
+    docs = {}
+    for sun in ("extract", "keep"):
+        data = {"bake": {"quality": "draft"},
+                "sources": {"sky": {"input": "procedural:sky:size=1024", "sun": sun}},
+                "scene": {"size": 32, "lut_size": 16, "targets": ["gltf"], "overrange": "clamp",
+                          "materials": [{"name": "chrome", "metal": True, "roughness": [0.2, 0.2]}]}}
+        cfg = C.from_dict(data, tmp_path / "c.toml", output_dir=tmp_path / sun)
+        scheduler.run(cfg, cache=tmp_path / "cache")
+        docs[sun] = glb_json(tmp_path / sun / "gltf.glb")
+    lights = docs["extract"]["extensions"]["KHR_lights_punctual"]["lights"]
+    assert len(lights) == 1 and lights[0]["type"] == "directional" and lights[0]["intensity"] > 0
+    assert "EXT_lights_image_based" in docs["extract"]["extensions"]
+    assert "KHR_lights_punctual" not in docs["keep"].get("extensions", {})

@@ -96,6 +96,8 @@ class Specular(BaseProduct):
         arrays = {**{f"level{i}": lev.data for i, lev in enumerate(chain.levels)},
                   "sh": np.asarray(sh_project(env, 2, sp.SH_FRAME), np.float64)}
         meta = {**chain.meta(), "first_mip": k, "full_sizes": full, "seconds": chain.seconds}
+        if env.meta.get("sun_lights"):  # a residual (sun = "extract"): its lights go with the chain to the targets
+            meta["sun_lights"] = env.meta["sun_lights"]
         # the sphere-mean change (a normalised lobe preserves it: any change is error) and, beside
         # it, the chain's own estimate of its relative RMSE per level (bake.products.specular:
         # replica noise and blur bias; 0 for the mirror and the exact convolution)

@@ -961,8 +961,9 @@ def prefilter(
             for lev, (data, noise, blur, floor, spot, cut) in res.items():
                 n = todo[lev]
                 done[lev] = (n, data, noise, blur, floor, spot, cut)
-                if bound is None or level_error(noise, blur, floor, cut or 0.0) <= bound or n >= cap \
-                        or attempt == MAX_ERROR_RERUNS:
+                e = level_error(noise, blur, floor, cut or 0.0)
+                # (a non-finite estimate -- NaN radiance -- buys no samples: the writer refuses it)
+                if bound is None or not np.isfinite(e) or e <= bound or n >= cap or attempt == MAX_ERROR_RERUNS:
                     continue
                 # The floor goes with the blur here (falling as x): what a pilot's spot check shows
                 # beyond its two terms is mostly blur the probe underestimates at coarse lods

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bake.pipeline.presets import QUALITY_PRESETS
-from bake.products import EXR_FORMATS, BaseProduct, option_check, setting
+from bake.products import EXR_FORMATS, SceneProduct, setting
 from bake.scene.bases import BASES, SH_RECONSTRUCTIONS
 from bake.products.lightmap.build import OCCLUSION_CHANNELS
 from bake.scene.lighting import SAMPLERS
@@ -96,14 +96,7 @@ def check_settings(p):
         pyoidn_module()  # the optional extra, before any work
 
 
-def scene_files(scene, sidecar=None):
-    """The files a read of `scene` opens (bake.scene.gltf.input_files): what editing re-keys the product."""
-    from bake.scene import gltf
-
-    return gltf.input_files(scene, sidecar)
-
-
-class Lightmap(BaseProduct):
+class Lightmap(SceneProduct):
     name = "lightmap"
     rank = 5
     reads_source = True
@@ -169,7 +162,7 @@ class Lightmap(BaseProduct):
         p.setdefault("samples", presets[q]["lightmap_samples"])
         return p
 
-    scene_product = True
+    check = staticmethod(check_settings)  # SceneProduct.validate runs it
 
     def plan_scene(self, sc, scene, src, env_light):
         """Needed when a node of the scene file is lightmapped (glTF extras or the sidecar)."""
@@ -193,26 +186,6 @@ class Lightmap(BaseProduct):
                       + ("direct light only (bounces = 0, the default)" if bounces == 0
                          else f"{bounces} diffuse bounce(s)")), settings
 
-    def validate(self, p, key, where, cfg):
-        from bake.errors import ConfigError
-
-        option_check(where, key, lambda: check_settings(p))
-        scene = self._resolved(p["scene"], cfg)
-        if not Path(scene).is_file():
-            raise ConfigError(where, f"{key}.scene: {scene} is not a file (expected the glTF scene)")
-        if p.get("sidecar") is not None and not Path(self._resolved(p["sidecar"], cfg)).is_file():
-            raise ConfigError(where, f"{key}.sidecar: {self._resolved(p['sidecar'], cfg)} is not a file "
-                                     "(expected a TOML sidecar)")
-        if cfg is not None and "output" in p:
-            from bake.gates.outputs import same_file
-
-            for f in self.planned_files(p["output"], p):
-                target = Path(cfg.output_dir) / f
-                for i in self.files(p, cfg):
-                    if same_file(target, i):
-                        raise ConfigError(where, f"{key}.output: {f!r} is the input {i} (expected outputs that do "
-                                                 "not overwrite the scene, its buffers or its sidecar)")
-
     def planned_files(self, out, p):
         from bake.products.lightmap import gltf as copy
         from bake.products.lightmap import write
@@ -222,19 +195,6 @@ class Lightmap(BaseProduct):
         if p.get("gltf_copy", True):
             files = [str(f) for f in copy.planned_files(copy_path(out, p["scene"]))] + files
         return files
-
-    @staticmethod
-    def _resolved(path, cfg):
-        """A path the config names, against the config's folder (bake.pipeline.config.source_path's
-        rule, not imported: the config imports the products)."""
-        p = Path(path)
-        base = getattr(cfg, "base_dir", None)
-        return str(p if p.is_absolute() or base is None else Path(base) / p)
-
-    def files(self, p, cfg):
-        scene = self._resolved(p["scene"], cfg)
-        sidecar = self._resolved(p["sidecar"], cfg) if p.get("sidecar") is not None else None
-        return [str(f) for f in scene_files(scene, sidecar)]
 
     def build(self, s, env, reporter=None):
         from bake.products.lightmap.build import bake

@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from bake.products import EXR_FORMATS, BaseProduct, option_check, setting
+from bake.products import EXR_FORMATS, SceneProduct, setting
 from bake.products.probes.write import MAX_HEADER_PROBES
 from bake.scene.lighting import SAMPLERS
 from bake.writers.packing import OVERRANGE_POLICIES
@@ -93,13 +93,13 @@ def estimate_counts(lo, hi, spacing):
     return [int(math.floor((b - a) / spacing + 1e-9)) + 1 for a, b in zip(lo, hi)]
 
 
-class Probes(BaseProduct):
+class Probes(SceneProduct):
     name = "probes"
     rank = 6
     reads_source = True
     output_schema = {"type": "string", "pattern": "\\.(ktx2|dds)$"}
     report = "bake.analysis.report.probes"
-    scene_product = True
+    check = staticmethod(check_settings)  # SceneProduct.validate runs it
 
     @dataclass
     class Settings:
@@ -216,43 +216,10 @@ class Probes(BaseProduct):
                       f"leaks: validity{', ' + ', '.join(remedies) if remedies else ''}, visibility moments for the "
                       "shader"), settings
 
-    def validate(self, p, key, where, cfg):
-        from bake.errors import ConfigError
-
-        option_check(where, key, lambda: check_settings(p))
-        scene = self._resolved(p["scene"], cfg)
-        if not Path(scene).is_file():
-            raise ConfigError(where, f"{key}.scene: {scene} is not a file (expected the glTF scene)")
-        if p.get("sidecar") is not None and not Path(self._resolved(p["sidecar"], cfg)).is_file():
-            raise ConfigError(where, f"{key}.sidecar: {self._resolved(p['sidecar'], cfg)} is not a file "
-                                     "(expected a TOML sidecar)")
-        if cfg is not None and "output" in p:
-            from bake.gates.outputs import same_file
-
-            for f in self.planned_files(p["output"], p):
-                target = Path(cfg.output_dir) / f
-                for i in self.files(p, cfg):
-                    if same_file(target, i):
-                        raise ConfigError(where, f"{key}.output: {f!r} is the input {i} (expected outputs that do "
-                                                 "not overwrite the scene, its buffers or its sidecar)")
-
     def planned_files(self, out, p):
         from bake.products.probes import write
 
         return [str(f) for f in write.planned_files(out, bool(p.get("c_header", False)))]
-
-    @staticmethod
-    def _resolved(path, cfg):
-        p = Path(path)
-        base = getattr(cfg, "base_dir", None)
-        return str(p if p.is_absolute() or base is None else Path(base) / p)
-
-    def files(self, p, cfg):
-        from bake.scene import gltf
-
-        scene = self._resolved(p["scene"], cfg)
-        sidecar = self._resolved(p["sidecar"], cfg) if p.get("sidecar") is not None else None
-        return [str(f) for f in gltf.input_files(scene, sidecar)]
 
     def build(self, s, env, reporter=None):
         from bake.products.probes.build import bake

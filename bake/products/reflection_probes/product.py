@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from bake.products import BaseProduct, option_check, setting
+from bake.products import SceneProduct, setting
 from bake.products.specular import MAPPINGS, QUALITY  # the prefilter's own choices
 from bake.scene.lighting import SAMPLERS
 
@@ -84,12 +84,12 @@ def check_settings(p):
          "points", f"{pts!r} (expected at most {MAX_PROBES} positions [x, y, z] of finite numbers)")
 
 
-class ReflectionProbes(BaseProduct):
+class ReflectionProbes(SceneProduct):
     name = "reflection_probes"
     rank = 6
     reads_source = True
     output_schema = {"type": "string", "pattern": "\\.ktx2$"}
-    scene_product = True
+    check = staticmethod(check_settings)  # SceneProduct.validate runs it
     report = "bake.analysis.report.reflection_probes"
 
     @dataclass
@@ -158,42 +158,10 @@ class ReflectionProbes(BaseProduct):
                       + ("direct light only (bounces = 0, the default)" if bounces == 0 else f"{bounces} diffuse bounce(s)")
                       ), settings
 
-    def validate(self, p, key, where, cfg):
-        from bake.errors import ConfigError
-
-        option_check(where, key, lambda: check_settings(p))
-        scene = self._resolved(p["scene"], cfg)
-        if not Path(scene).is_file():
-            raise ConfigError(where, f"{key}.scene: {scene} is not a file (expected the glTF scene)")
-        if p.get("sidecar") is not None and not Path(self._resolved(p["sidecar"], cfg)).is_file():
-            raise ConfigError(where, f"{key}.sidecar: {self._resolved(p['sidecar'], cfg)} is not a file "
-                                     "(expected a TOML sidecar)")
-        if cfg is not None and "output" in p:
-            from bake.gates.outputs import same_file
-
-            for f in self.planned_files(p["output"], p):
-                for i in self.files(p, cfg):
-                    if same_file(Path(cfg.output_dir) / f, i):
-                        raise ConfigError(where, f"{key}.output: {f!r} is the input {i} (expected outputs that do "
-                                                 "not overwrite the scene, its buffers or its sidecar)")
-
     def planned_files(self, out, p):
         from bake.products.reflection_probes import write
 
         return [str(f) for f in write.planned_files(out, p["scene"], p.get("gltf_copy", True))]
-
-    @staticmethod
-    def _resolved(path, cfg):
-        q = Path(path)
-        base = getattr(cfg, "base_dir", None)
-        return str(q if q.is_absolute() or base is None else Path(base) / q)
-
-    def files(self, p, cfg):
-        from bake.scene import gltf
-
-        scene = self._resolved(p["scene"], cfg)
-        sidecar = self._resolved(p["sidecar"], cfg) if p.get("sidecar") is not None else None
-        return [str(f) for f in gltf.input_files(scene, sidecar)]
 
     # ------------------------------------------------------------------ build
     def build(self, s, env, reporter=None):

@@ -214,6 +214,25 @@ class SceneProduct(BaseProduct):
         return None
 
     @staticmethod
+    def scene_path(s):
+        """The scene file of build()'s settings: the resolved path the graph hands over
+        (s["files"][0], files()'s first), else s["scene"] as given."""
+        from pathlib import Path
+
+        files = s.get("files")
+        return Path(files[0]) if files else Path(s["scene"])
+
+    @staticmethod
+    def sidecar_path(s):
+        """The sidecar of build()'s settings, resolved like the scene (files() lists it last)."""
+        from pathlib import Path
+
+        if s.get("sidecar") is None:
+            return None
+        files = s.get("files")
+        return Path(files[-1]) if files else Path(s["sidecar"])
+
+    @staticmethod
     def _resolved(path, cfg):
         """A path the config names, against the config's folder (bake.pipeline.config.source_path's
         rule, not imported: the config imports the products)."""

@@ -96,7 +96,6 @@ import math
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -105,6 +104,7 @@ from bake.errors import ConfigError, InputError, NonFiniteError
 from bake.scene import bases as B
 from bake.scene import lighting as Lt
 from bake.products.lightmap import write as W
+from bake.products import SceneProduct
 
 STAGES = ("read", "unwrap", "raster", "unocclude", "gather", "post")
 OCCLUSION_CHANNELS = tuple(W.OCCLUSION)  # ao, bent_normal, sky_visibility
@@ -159,18 +159,8 @@ class _Clock:
 
 
 # --------------------------------------------------------------------------- inputs
-def scene_path(s):
-    """The scene file: the resolved path the graph hands over (s["files"][0]), else s["scene"]."""
-    files = s.get("files")
-    return Path(files[0]) if files else Path(s["scene"])
-
-
-def sidecar_path(s):
-    """The sidecar given, resolved like the scene (the graph lists it last in s["files"])."""
-    if s.get("sidecar") is None:
-        return None
-    files = s.get("files")
-    return Path(files[-1]) if files else Path(s["sidecar"])
+scene_path = SceneProduct.scene_path
+sidecar_path = SceneProduct.sidecar_path
 
 
 def latlong_radiance(env):

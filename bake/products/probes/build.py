@@ -21,7 +21,6 @@ normals, relative to the probe's mean E over them (a normal facing away from all
 relative to itself its error would say nothing).
 """
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -31,8 +30,9 @@ from bake.envmap import LUMA, REC709
 from bake.errors import InputError, NonFiniteError
 from bake.products.probes import leaks, octa
 from bake.products.probes.grid import grid_over
-from bake.products.probes.trace import SH_COUNT, Gatherer
+from bake.products.probes.trace import Gatherer
 from bake.scene import lighting as Lt
+from bake.products import SceneProduct
 
 STAGES = ("read", "relocate", "gather", "dilate")
 AXES = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]])
@@ -45,20 +45,8 @@ class Baked:
     error: dict
 
 
-def scene_path(s):
-    from pathlib import Path
-
-    files = s.get("files")
-    return Path(files[0]) if files else Path(s["scene"])
-
-
-def sidecar_path(s):
-    from pathlib import Path
-
-    if s.get("sidecar") is None:
-        return None
-    files = s.get("files")
-    return Path(files[-1]) if files else Path(s["sidecar"])
+scene_path = SceneProduct.scene_path
+sidecar_path = SceneProduct.sidecar_path
 
 
 def read_scene(s):

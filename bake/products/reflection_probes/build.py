@@ -2,25 +2,17 @@
 chain with bake's specular product (bake.products.specular.prefilter) -> the cache entry."""
 
 import time
-from pathlib import Path
 
 import numpy as np
 
 from bake.errors import InputError
 from bake.products.reflection_probes import capture as C
 from bake.products.reflection_probes import place as P
+from bake.products import SceneProduct
 
 
-def scene_path(s):
-    files = s.get("files")
-    return Path(files[0]) if files else Path(s["scene"])
-
-
-def sidecar_path(s):
-    if s.get("sidecar") is None:
-        return None
-    files = s.get("files")
-    return Path(files[-1]) if files else Path(s["sidecar"])
+scene_path = SceneProduct.scene_path
+sidecar_path = SceneProduct.sidecar_path
 
 
 def samples_for(S, n):

@@ -297,11 +297,13 @@ def specular_lookup(chain, R, n, nov, roughness, lookup="plain"):
     from R towards n and a lod offset; docs/lookup.md)."""
     if lookup == "plain":
         return read_chain(chain, R, roughness)
-    if lookup == "fitted":
+    if lookup == "fitted" or str(lookup).startswith("fitted:"):
         from bake.products import lookup as fitted
 
-        # the view is +Z (the orthographic camera); the table bends R towards n and offsets the lod
-        return fitted.prefiltered(chain, n, np.array([0.0, 0.0, 1.0]), roughness, fitted.cached_table())
+        # "fitted:N": the default fit on an N x N grid (the report's small runs); the view is +Z (the
+        # orthographic camera); the table bends R towards n and offsets the lod
+        size = int(lookup.split(":")[1]) if ":" in lookup else fitted.DEFAULT_SIZE
+        return fitted.prefiltered(chain, n, np.array([0.0, 0.0, 1.0]), roughness, fitted.cached_table(size))
     raise ConfigError("--lookup", f"unknown lookup {lookup!r} (expected one of {', '.join(LOOKUPS)})")
 
 
@@ -410,7 +412,7 @@ def render(env: EnvMap, size=RENDER_SIZE, columns=DEFAULT_COLUMNS, samples=SAMPL
     validate(size, columns, samples, spec_size, dfg_size, irradiance)
     if sun not in SUN_MODES:
         raise ConfigError("--sun", f"unknown sun mode {sun!r} (expected one of {', '.join(SUN_MODES)})")
-    if lookup not in LOOKUPS:
+    if str(lookup).split(":")[0] not in LOOKUPS:
         raise ConfigError("--lookup", f"unknown lookup {lookup!r} (expected one of {', '.join(LOOKUPS)})")
     if sun_shading not in SUN_SHADINGS:
         raise ConfigError("--sun-shading", f"unknown sun shading {sun_shading!r} (expected one of {', '.join(SUN_SHADINGS)})")

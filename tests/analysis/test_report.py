@@ -217,6 +217,24 @@ def test_area_lights_and_preview_sections_are_real(run):
     assert rep["preview"].get("figure"), rep["preview"]
 
 
+def test_split_sum_section_measures_each_remedy(run):
+    """The 'beyond the split sum' table (bake/analysis/report/split_sum.py) on procedural:sky (a
+    5e4 sun): measured, four variants, and each remedy does what #16 asks of it on this sky. The
+    bounds are the issue's targets, with the small report's brute-force noise (~0.012) as the
+    floor: extraction >= 3x lower on the metal row; the fitted lookup lower than plain; both
+    together no worse than extraction alone by more than the noise."""
+    out, rep, _ = run
+    sec = rep["split_sum"]
+    assert sec["available"], sec.get("reason")
+    row = {v["name"]: v for v in sec["rows"][0]["variants"]}
+    assert list(row) == ["plain", "sun extracted", "fitted lookup", "both"]
+    noise = sec["rows"][0]["brute_noise"]
+    assert row["sun extracted"]["metal"] * 3 <= row["plain"]["metal"], row
+    assert row["fitted lookup"]["metal"] < row["plain"]["metal"], row
+    assert row["both"]["metal"] <= row["sun extracted"]["metal"] + noise, row
+    assert "Beyond the split sum" in (out / "report.md").read_text()
+
+
 def test_numbers_other_than_times_are_deterministic_and_thread_independent(run, monkeypatch):
     """The same sweeps again in this process with one thread: every error is bit-identical."""
     from bake import ingest

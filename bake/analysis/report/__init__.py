@@ -11,6 +11,7 @@ setting's error against an exact (or a much more accurate) reference and its tim
   ltc         table size, LTC-shaded square lights vs brute force              (report/ltc.py)
   area lights the approximations of bake.analysis.arealights, when that module is present
   bc6h        per BC6H encoder profile: encode time and error per level          (report/bc6h.py)
+  split_sum   the preview's error: plain / sun extracted / fitted lookup / both   (report/split_sum.py)
 
 `run()` computes everything first and writes nothing until it has all of it (no partial output);
 `write()` then writes report.json (every number), report.md and the PNG figures. Numbers other
@@ -102,6 +103,16 @@ def _preview(env, size):
         return None, {"figure": None, "reason": f"bake.analysis.preview raised {type(exc).__name__}: {exc}"}
 
 
+def _split_sum(envs, labels, size):
+    """bake.analysis.report.split_sum.measure, or why it is not in this report."""
+    try:
+        from bake.analysis.report import split_sum
+
+        return split_sum.measure(envs, labels, size)
+    except Exception as exc:  # stated in the report, which still completes
+        return {"available": False, "reason": f"{type(exc).__name__}: {exc}"}
+
+
 PRESET_DEFINITIONS = {
     "specular": "bake.products.specular.QUALITY: draft / production = samples per texel S * 2^(8 r - 2) at a "
                 "level of roughness r (GGX; the same roughness gets the same count in any chain), reference = "
@@ -159,6 +170,8 @@ def run(envs, size="small", labels=None, progress=None, draw=True):
     preview_png, preview = _preview(envs[0], size) if draw else (None, {"figure": None, "reason": "--json-only"})
     if preview_png is not None:
         figures["preview.png"] = preview_png
+    say("beyond the split sum")
+    split = _split_sum(envs, labels, size)
     if not draw:
         for rec in products:
             rec["figures"] = []
@@ -171,6 +184,7 @@ def run(envs, size="small", labels=None, progress=None, draw=True):
         "area_lights": area,
         "bc6h": bc6h,
         "preview": preview,
+        "split_sum": split,
     }
     return report, figures
 

@@ -113,6 +113,10 @@ def render(report):
     from bake.analysis.report import bc6h as bc6h_section
 
     out += bc6h_section.markdown(report.get("bc6h", {"available": False, "reason": "not in this report"}))
+    out += ["## Beyond the split sum (sun extraction, fitted lookup)", ""]
+    from bake.analysis.report import split_sum as split_section
+
+    out += split_section.markdown(report.get("split_sum", {"available": False, "reason": "not in this report"}))
     out += ["## Preview", ""]
     pv = report["preview"]
     out += [f"![preview]({pv['figure']})" if pv.get("figure") else f"No preview: {pv.get('reason')}.", ""]

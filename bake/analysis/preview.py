@@ -439,7 +439,6 @@ def render(env: EnvMap, size=RENDER_SIZE, columns=DEFAULT_COLUMNS, samples=SAMPL
     t1 = time.perf_counter()
 
     H, W = mask.shape
-    flat = np.arange(H * W).reshape(H, W)
     vflat = valid.reshape(H * W, K)
     pix = np.repeat(np.arange(H * W), K)[vflat.ravel()]  # the pixel of every valid sub-normal
     sub = np.tile(np.arange(K), H * W)[vflat.ravel()]

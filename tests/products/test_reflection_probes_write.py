@@ -122,6 +122,45 @@ def test_command_writes_the_planned_files_and_what_a_config_run_writes(room, tmp
     assert json.loads((cli / "p.json").read_text()) == json.loads((cfg_dir / "p.json").read_text())
 
 
+def test_bc6h_cube_array_decodes_to_the_half_float_one(room, tmp_path, capsys):
+    """--format bc6h: the cube array as BC6H_UF16 blocks (vkFormat 143), layer-major like the half
+    one; every face of every level, decoded by OpenImageIO (bake.writers.bc6h.decode_image), is
+    within BC6H's error of the RGBA16F file's texels: <= 0.1 stops log2 RMSE per face (the codec's
+    ~0.015 on smooth content, up to ~0.06 on 2x2 blocks, docs/writers.md), and the command and a
+    config run with format = "bc6h" write the same bytes."""
+    from bake.pipeline import config as Cfg
+    from bake.pipeline import scheduler
+    from bake.writers import bc6h
+
+    args = [room, *FAST, "--point", "0,1,0", "--point", "0.5,1,0.5"]
+    for name, extra in (("h", []), ("b", ["--format", "bc6h", "--bc6h", "fast"])):
+        (tmp_path / name).mkdir()
+        code, _, err = run(["reflection-probes", args[0], str(tmp_path / name / "p.ktx2"), *args[1:], *extra], capsys)
+        assert code == 0, err
+    _, half = read_ktx2(tmp_path / "h" / "p.ktx2")
+    data = (tmp_path / "b" / "p.ktx2").read_bytes()
+    vk, _, w, _, _, layers, faces, levels, _ = struct.unpack_from("<9I", data, 12)
+    assert (vk, layers, faces, levels) == (143, 2, 6, len(half))
+    for i in range(levels):
+        off, length, _ = struct.unpack_from("<QQQ", data, 80 + 24 * i)
+        n = max(1, w >> i)
+        per = bc6h.image_bytes(n, n)
+        assert length == layers * faces * per
+        for k in range(layers * faces):
+            got = bc6h.decode_image(data[off + k * per: off + (k + 1) * per], n, n)
+            want = half[i].reshape(layers * faces, n, n, 4)[k, ..., :3].astype(np.float32)
+            assert bc6h.stops_error(got, want) <= 0.1, (i, k)
+    p = {"type": "reflection_probes", "scene": room, "size": 8, "samples": 8, "supersample": 1,
+         "prefilter_quality": "draft", "points": [[0.0, 1.0, 0.0], [0.5, 1.0, 0.5]], "output": "p.ktx2",
+         "source": "sky", "environment": False, "format": "bc6h", "bc6h": "fast"}
+    cfg = Cfg.from_dict({"bake": {"name": "rp"}, "sources": {"sky": {"input": "procedural:uniform:value=0,size=8"}},
+                         "products": {"p": p}}, tmp_path / "c.toml", output_dir=tmp_path / "cfg")
+    scheduler.run(cfg, cache=tmp_path / "cache")
+    assert (tmp_path / "cfg" / "p.ktx2").read_bytes() == data
+    code, _, err = run(["reflection-probes", room, str(tmp_path / "p.ktx2"), *FAST, "--bc6h", "fast"], capsys)
+    assert code == 1 and "--bc6h: picks the BC6H encoder's profile" in err, err
+
+
 def test_the_scene_table_is_planned_and_validated(tmp_path, room):
     from bake.errors import ConfigError
     from bake.pipeline import config

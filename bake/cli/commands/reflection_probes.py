@@ -19,6 +19,7 @@ import click
 
 from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input, product_options
 from bake.cli.commands.lightmap import SceneInput
+from bake.cli.commands._output import bc6h_option, check_bc6h
 from bake.errors import ConfigError
 
 
@@ -46,15 +47,16 @@ def _point(text):
                  "blend_distance", "region_cells", "mapping", "min_size", "prefilter_quality", "sampler", "seed")
 @click.option("--gltf-copy/--no-gltf-copy", default=True, show_default=True,
               help="Write the scene with extras naming the probes beside OUT.")
-@click.option("--format", "fmt", type=click.Choice(["rgba16f", "rgba32f"]), default="rgba16f", show_default=True,
-              help="Texel format of the KTX2 cube array.")
+@click.option("--format", "fmt", type=click.Choice(["rgba16f", "rgba32f", "bc6h"]), default="rgba16f", show_default=True,
+              help="Texel format of the KTX2 cube array (bc6h: BC6H_UF16 blocks, with --bc6h PROFILE).")
+@bc6h_option
 @click.option("--zstd", is_flag=True, help="zstd supercompression of the KTX2.")
 @click.option("--overrange", type=click.Choice(["error", "clamp"]), default="error", show_default=True,
               help="Values the texel format cannot hold (above 65504 in rgba16f): fail or clamp (logged).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was done as JSON.")
 @input_options
 def command(scene, out, env_spec, points, sidecar, size, supersample, samples, bounces, proxy, blend_distance,
-            region_cells, mapping, min_size, prefilter_quality, sampler, seed, gltf_copy, fmt, zstd, overrange, as_json,
+            region_cells, mapping, min_size, prefilter_quality, sampler, seed, gltf_copy, fmt, bc6h, zstd, overrange, as_json,
             from_layout, nonfinite, colorspace, working_space):
     """Capture reflection probes of SCENE into OUT (.ktx2 cube array), its JSON and a glTF copy."""
     from bake.gates import outputs
@@ -70,6 +72,7 @@ def command(scene, out, env_spec, points, sidecar, size, supersample, samples, b
         if value is not None:
             p[key] = value
     check_settings(p)
+    check_bc6h(fmt, bc6h, out)
     inputs = product.files(p, None)
     planned = product.planned_files(out, p)
     outputs.check(planned, inputs + ([env_spec] if env_spec else []))
@@ -81,7 +84,7 @@ def command(scene, out, env_spec, points, sidecar, size, supersample, samples, b
     arrays, meta, error = product.build({**p, "files": inputs}, env)
     seconds = dict(meta.pop("seconds", {}))
     t1 = time.perf_counter()
-    files = product.write(out, arrays, meta, {"texel_format": fmt, "overrange": overrange, "zstd": zstd})
+    files = product.write(out, arrays, meta, {"texel_format": fmt, "overrange": overrange, "zstd": zstd, "bc6h": bc6h})
     seconds["write"] = round(time.perf_counter() - t1, 4)
     total = time.perf_counter() - t0
     summary = {"scene": scene, "environment": env_spec, "probes": meta["probes"], "files": files, "rays": meta["rays"],

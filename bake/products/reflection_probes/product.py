@@ -15,10 +15,12 @@ from pathlib import Path
 from bake.products import SceneProduct, setting
 from bake.products.specular import MAPPINGS, QUALITY  # the prefilter's own choices
 from bake.scene.lighting import SAMPLERS
+from bake.writers.bc6h import DEFAULT_PROFILE as BC6H_DEFAULT
+from bake.writers.bc6h import PROFILES as BC6H_PROFILES
 
 SCENE_EXTS = (".gltf", ".glb")
 PROXIES = ("box", "sphere")
-FORMATS = ("rgba16f", "rgba32f")
+FORMATS = ("rgba16f", "rgba32f", "bc6h")  # bc6h: BC6H_UF16 blocks (bake.writers.bc6h), radiance is never negative
 MAX_SIZE = 1024
 MAX_PROBES = 256
 MAX_RAYS = 1 << 22  # camera rays per probe (6 N^2 s^2: 512^2 x 6 at s = 1, 256^2 x 6 at s = 2): the capture
@@ -89,7 +91,12 @@ class ReflectionProbes(SceneProduct):
     rank = 6
     reads_source = True
     output_schema = {"type": "string", "pattern": "\\.ktx2$"}
-    check = staticmethod(check_settings)  # SceneProduct.validate runs it
+    @staticmethod
+    def check(p):  # SceneProduct.validate runs it
+        from bake.writers.bc6h import check_pairing
+
+        check_settings(p)
+        check_pairing(p.get("format"), p.get("bc6h"), fmt_key="format", profile_key="bc6h")
     report = "bake.analysis.report.reflection_probes"
 
     @dataclass
@@ -130,7 +137,10 @@ class ReflectionProbes(SceneProduct):
         seed: int = setting(0, type="integer", minimum=0, maximum=2**32 - 1, help="Seed of the random numbers.")
         gltf_copy: bool = setting(True, type="boolean", help="Write the scene with extras naming the probes beside "
                                   "the output, as <stem>.glb / .gltf (default true).")
-        format: str = setting(choices=FORMATS, help="Texel format of the KTX2: rgba16f (default) or rgba32f.")
+        format: str = setting(choices=FORMATS, help="Texel format of the KTX2: rgba16f (default), rgba32f or bc6h "
+                              "(BC6H_UF16 blocks, 1/8 the size of rgba16f).")
+        bc6h: str = setting(choices=tuple(BC6H_PROFILES), help="The BC6H encoder's profile with format bc6h (default "
+                            f"{BC6H_DEFAULT}; bake.writers.bc6h.PROFILES).")
 
     # ------------------------------------------------------------------ planning
     def plan_scene(self, sc, scene, src, env_light):
@@ -174,8 +184,12 @@ class ReflectionProbes(SceneProduct):
         and the glTF copy, as one set (bake.fileio.atomic_set)."""
         from bake.products.reflection_probes import write
 
-        return write.write_set(out, arrays, meta, fmt=ws.get("texel_format") or ws.get("pixel_format") or "rgba16f",
-                               overrange=ws.get("overrange", "error"), zstd=ws.get("zstd", False))
+        from bake.writers.bc6h import check_pairing
+
+        fmt = ws.get("texel_format") or ws.get("pixel_format") or "rgba16f"
+        check_pairing(fmt, ws.get("bc6h"), fmt_key="format", profile_key="bc6h")
+        return write.write_set(out, arrays, meta, fmt=fmt, overrange=ws.get("overrange", "error"),
+                               zstd=ws.get("zstd", False), bc6h=ws.get("bc6h"))
 
 
 PRODUCT = ReflectionProbes()

@@ -70,7 +70,7 @@ def description(meta, error, out):
             "conventions": CONVENTIONS, "error_metric": error.get("metric") if error else None}
 
 
-def write_set(out, arrays, meta, *, fmt="rgba16f", overrange="error", zstd=False, error=None):
+def write_set(out, arrays, meta, *, fmt="rgba16f", overrange="error", zstd=False, error=None, bc6h=None):
     from bake.fileio import atomic_set
     from bake.writers.ktx2 import write_ktx2
 
@@ -86,7 +86,7 @@ def write_set(out, arrays, meta, *, fmt="rgba16f", overrange="error", zstd=False
         if meta.get("gltf_copy", True):
             paths += write_gltf_copy(meta["scene"], meta, copy_path(out, meta["scene"]), out, json_path(out))
         paths += write_ktx2(out, levels, kind="cube_array", fmt=fmt, overrange=overrange,
-                            supercompress="zstd" if zstd else None,
+                            supercompress="zstd" if zstd else None, bc6h_profile=bc6h,
                             metadata={"bake.reflection_probes": json.dumps(names)})
         text = json.dumps(desc, indent=1, allow_nan=False)
         files.write_text(json_path(out), text + "\n")

@@ -235,6 +235,23 @@ def test_split_sum_section_measures_each_remedy(run):
     assert "Beyond the split sum" in (out / "report.md").read_text()
 
 
+def test_only_measures_the_named_sections(tmp_path):
+    """--only: the named product sweeps and sections, the others stated as left out; an unknown
+    name is one error line naming the choices (derived from the registry)."""
+    from bake import ingest
+    from bake.analysis import report as R
+    from bake.errors import ConfigError
+
+    rep, _ = R.run([ingest.load("procedural:sky")], "small", draw=False, only=["dfg", "area_lights"])
+    assert [p["product"] for p in rep["products"]] == ["dfg"]
+    assert rep["area_lights"]["available"]
+    for name in ("bc6h", "split_sum"):
+        assert not rep[name]["available"] and "--only" in rep[name]["reason"]
+    assert set(R.section_names()) >= {"specular", "irradiance", "dfg", "ltc", "probes", "bc6h", "split_sum"}
+    with pytest.raises(ConfigError, match="unknown section 'spec'"):
+        R.run([], "small", draw=False, only=["spec"])
+
+
 def test_numbers_other_than_times_are_deterministic_and_thread_independent(run, monkeypatch):
     """The same sweeps again in this process with one thread: every error is bit-identical."""
     from bake import ingest

@@ -442,18 +442,23 @@ def _deterministic(report):
 
 
 @pytest.mark.slow
+REPORT_ARGS = ["--size", "small", "--json-only", "--only", "specular", "--only", "dfg", "--only", "bc6h"]
+
+
 def test_report_killed_then_rerun_is_identical(tmp_path, env):
-    """`bake report --size small --json-only`: kill -9, then SIGTERM, at seeded random points into one
-    folder, then a rerun; its report equals an uninterrupted one's (timing fields aside)."""
+    """`bake report --size small --json-only` (three sections: a kernel sweep, a quadrature sweep and
+    the encoder table; the whole report runs in tests/analysis/test_report.py): kill -9, then
+    SIGTERM, at seeded random points into one folder, then a rerun; its report equals an
+    uninterrupted one's (timing fields aside)."""
     digest = source_digest()
-    t_ref = run_ok(["report", "--size", "small", "--json-only", tmp_path / "ref"], env, timeout=400)
+    t_ref = run_ok(["report", *REPORT_ARGS, tmp_path / "ref"], env, timeout=400)
     expect = _deterministic(json.loads((tmp_path / "ref" / "report.json").read_text()))
     rng = random.Random(SEED + 2)
     cache = Path(env["BAKE_CACHE_DIR"])
     out = tmp_path / "out"
     for sig_name in ("SIGKILL", "SIGTERM"):
         frac = rng.uniform(0.2, 0.7)
-        proc = start(["report", "--size", "small", "--json-only", out], env)
+        proc = start(["report", *REPORT_ARGS, out], env)
         point = kill_at(proc, KILLS[sig_name], delay=frac * t_ref)
         point = f"seed {SEED + 2} {sig_name} at {frac:.2f} of {t_ref:.1f} s: {point}"
         check_killed(proc, KILLS[sig_name], point)
@@ -462,7 +467,7 @@ def test_report_killed_then_rerun_is_identical(tmp_path, env):
             assert not temporaries(out, cache), f"{point}: SIGTERM left temporaries"
         if (out / "report.json").exists():  # a file present is a whole one
             json.loads((out / "report.json").read_text())
-    run_ok(["report", "--size", "small", "--json-only", out], env, timeout=400)
+    run_ok(["report", *REPORT_ARGS, out], env, timeout=400)
     same_as(_deterministic(json.loads((out / "report.json").read_text())), expect, f"seed {SEED + 2} rerun", digest)
     assert sorted(p.name for p in out.iterdir()) == ["report.json"]
     assert not temporaries(out, cache)

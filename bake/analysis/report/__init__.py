@@ -138,11 +138,29 @@ def presets(products):
     return out
 
 
-def run(envs, size="small", labels=None, progress=None, draw=True):
-    """Measure everything; returns (report dict, {file name: PNG bytes}). `draw=False` skips the
-    figures (and matplotlib): the numbers are the same."""
+# the report's sections besides the products' sweeps (each product's is its registry name)
+SECTIONS = ("area_lights", "bc6h", "preview", "split_sum")
+
+
+def section_names():
+    """Every name `--only` takes: the products with a sweep (derived from the registry), then SECTIONS."""
+    from bake.products import registry
+
+    return [n for n, p in registry().items() if p.report] + list(SECTIONS)
+
+
+def run(envs, size="small", labels=None, progress=None, draw=True, only=None):
+    """Measure everything (or the sections named in `only`: section_names()); returns (report dict,
+    {file name: PNG bytes}). `draw=False` skips the figures (and matplotlib): the numbers are the
+    same. A section left out says so in the report."""
     if size not in SIZES:
         raise ConfigError("--size", f"unknown size {size!r} (expected one of {', '.join(SIZES)})")
+    if only:
+        bad = [n for n in only if n not in section_names()]
+        if bad:
+            raise ConfigError("--only", f"unknown section {bad[0]!r} (expected one of {', '.join(section_names())})")
+    wanted = (lambda name: not only or name in only)
+    skipped = {"available": False, "reason": "not in this report (--only)"}
     import importlib
 
     from bake.analysis.report import plots
@@ -153,7 +171,7 @@ def run(envs, size="small", labels=None, progress=None, draw=True):
     facts = machine()
     products, figures = [], {}
     for product in registry().values():  # each product names its sweep module; in the registry's order
-        if not product.report:
+        if not product.report or not wanted(product.name):
             continue
         for rec, figs in importlib.import_module(product.report).measure(envs, labels, size, draw, say):
             products.append(rec)
@@ -163,15 +181,18 @@ def run(envs, size="small", labels=None, progress=None, draw=True):
         if draw:
             figures[rec["figures"][0]] = plots.error_vs_time(rec, title)
     say("area lights")
-    area = _area_lights(size)
+    area = _area_lights(size) if wanted("area_lights") else skipped
     say("bc6h")
-    bc6h = _bc6h(envs, labels, size)
+    bc6h = _bc6h(envs, labels, size) if wanted("bc6h") else skipped
     say("preview")
-    preview_png, preview = _preview(envs[0], size) if draw else (None, {"figure": None, "reason": "--json-only"})
+    if not wanted("preview"):
+        preview_png, preview = None, {"figure": None, "reason": "not in this report (--only)"}
+    else:
+        preview_png, preview = _preview(envs[0], size) if draw else (None, {"figure": None, "reason": "--json-only"})
     if preview_png is not None:
         figures["preview.png"] = preview_png
     say("beyond the split sum")
-    split = _split_sum(envs, labels, size)
+    split = _split_sum(envs, labels, size) if wanted("split_sum") else skipped
     if not draw:
         for rec in products:
             rec["figures"] = []

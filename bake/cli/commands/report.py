@@ -39,8 +39,11 @@ def check_out_dir(out_dir):
 @click.option("--size", type=click.Choice(SIZES), default="small", show_default=True,
               help="small: seconds (CI); full: the machine's quoted figures (minutes).")
 @click.option("--json-only", is_flag=True, help="Write report.json only (no Markdown, no figures).")
+@click.option("--only", "only", multiple=True, metavar="SECTION",
+              help="Measure only this section (repeatable): a product with a sweep (specular, irradiance, dfg, ltc, "
+                   "lightmap, probes, reflection_probes, ...) or area_lights, bc6h, preview, split_sum.")
 @input_options
-def command(out_dir, envs, size, json_only, from_layout, nonfinite, colorspace, working_space):
+def command(out_dir, envs, size, json_only, only, from_layout, nonfinite, colorspace, working_space):
     """Measure what accuracy costs in time: every product's settings, their error against an exact
     reference, their time and the Pareto front; report.json, report.md and plots in OUT_DIR."""
     out = check_out_dir(out_dir)
@@ -58,7 +61,7 @@ def command(out_dir, envs, size, json_only, from_layout, nonfinite, colorspace, 
     def say(msg):
         click.echo(f"report: {msg} (at {time.perf_counter() - t0:.1f} s)", err=True)
 
-    rep, figures = report.run(loaded, size, labels=specs, progress=say, draw=not json_only)
+    rep, figures = report.run(loaded, size, labels=specs, progress=say, draw=not json_only, only=list(only) or None)
     out.mkdir(exist_ok=True)
     files = report.write(out, rep, figures, json_only=json_only)
     for p in rep["presets"]["measured"]:

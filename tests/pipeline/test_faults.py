@@ -441,10 +441,10 @@ def _deterministic(report):
     return report
 
 
-@pytest.mark.slow
 REPORT_ARGS = ["--size", "small", "--json-only", "--only", "specular", "--only", "dfg", "--only", "bc6h"]
 
 
+@pytest.mark.slow
 def test_report_killed_then_rerun_is_identical(tmp_path, env):
     """`bake report --size small --json-only` (three sections: a kernel sweep, a quadrature sweep and
     the encoder table; the whole report runs in tests/analysis/test_report.py): kill -9, then

@@ -104,7 +104,7 @@ from bake.errors import ConfigError, InputError, NonFiniteError
 from bake.scene import bases as B
 from bake.scene import lighting as Lt
 from bake.products.lightmap import write as W
-from bake.products import SceneProduct
+from bake.scene.product import SceneProduct
 
 STAGES = ("read", "unwrap", "raster", "unocclude", "gather", "post")
 OCCLUSION_CHANNELS = tuple(W.OCCLUSION)  # ao, bent_normal, sky_visibility

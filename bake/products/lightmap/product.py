@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bake.pipeline.presets import QUALITY_PRESETS
-from bake.products import EXR_FORMATS, SceneProduct, setting
+from bake.products import EXR_FORMATS, setting
+from bake.scene.product import SceneProduct
 from bake.scene.bases import BASES, SH_RECONSTRUCTIONS
 from bake.products.lightmap.build import OCCLUSION_CHANNELS
 from bake.scene.lighting import SAMPLERS

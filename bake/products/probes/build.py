@@ -32,7 +32,7 @@ from bake.products.probes import leaks, octa
 from bake.products.probes.grid import grid_over
 from bake.products.probes.trace import Gatherer
 from bake.scene import lighting as Lt
-from bake.products import SceneProduct
+from bake.scene.product import SceneProduct
 
 STAGES = ("read", "relocate", "gather", "dilate")
 AXES = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]])

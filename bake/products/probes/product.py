@@ -18,7 +18,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from bake.products import EXR_FORMATS, SceneProduct, setting
+from bake.products import EXR_FORMATS, setting
+from bake.scene.product import SceneProduct
 from bake.products.probes.write import MAX_HEADER_PROBES
 from bake.scene.lighting import SAMPLERS
 from bake.writers.packing import OVERRANGE_POLICIES

@@ -8,7 +8,7 @@ import numpy as np
 from bake.errors import InputError
 from bake.products.reflection_probes import capture as C
 from bake.products.reflection_probes import place as P
-from bake.products import SceneProduct
+from bake.scene.product import SceneProduct
 
 
 scene_path = SceneProduct.scene_path

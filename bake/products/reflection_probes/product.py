@@ -12,7 +12,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from bake.products import SceneProduct, setting
+from bake.products import setting
+from bake.scene.product import SceneProduct
 from bake.products.specular import MAPPINGS, QUALITY  # the prefilter's own choices
 from bake.scene.lighting import SAMPLERS
 from bake.writers.bc6h import DEFAULT_PROFILE as BC6H_DEFAULT

@@ -206,6 +206,7 @@ COMMANDS = {
     "specular": (lambda src, out: ["specular", src, out, "--size", "8", "--quality", "draft"], [".exr", ".ktx2", ".dds"]),
     "irradiance": (lambda src, out: ["irradiance", src, out, "--basis", "sh2"], [".json", ".h"]),
     "preview": (lambda src, out: ["preview", src, out], [".png"]),
+    "sun": (lambda src, out: ["sun", src, out], [".json"]),
 }
 CASES = [(c, ext) for c, (_, exts) in COMMANDS.items() for ext in exts]
 

@@ -614,13 +614,19 @@ def filament_sun(light):
     (google/filament include/filament/LightManager.h): direction = the way the light travels (-d),
     color linear RGB in [0, 1], intensity in lux, sunAngularRadius in degrees (Filament's default
     0.545; here the source's own size, its texels' spread removed; it draws the disk and its halo with sunHaloSize / sunHaloFalloff, left at Filament's
-    defaults 10 / 80). color x intensity = 683 lm/W x E per channel, as in bake.writers.gltf."""
-    E = np.asarray(light["illuminance"], np.float64)
+    defaults 10 / 80). color x intensity = 683 lm/W x E per channel, as in bake.writers.gltf.
+    `light`: one of Extraction.lights, or its JSON (Extraction.as_json)."""
+    # a light or its JSON (as_json: *_rgb and *_deg keys)
+    E = np.asarray(light["illuminance"] if "illuminance" in light else light["illuminance_rgb"], np.float64)
     peak = float(E.max())
+    if "angular_radius" in light:
+        radius_deg = math.degrees(light.get("source_radius", light["angular_radius"]))
+    else:
+        radius_deg = float(light.get("source_radius_deg", light["angular_radius_deg"]))
     return {"type": "SUN", "direction": [float(-x) for x in light["direction"]],
             "color": [float(x) for x in (E / peak if peak > 0 else np.ones(3))],
             "intensity": LUMINOUS_EFFICACY * peak,
-            "sunAngularRadius": math.degrees(light.get("source_radius", light["angular_radius"])),
+            "sunAngularRadius": radius_deg,
             "sunHaloSize": 10.0, "sunHaloFalloff": 80.0}
 
 

@@ -218,6 +218,11 @@ def write_target(node, entries, folder):
     suns = spec_info["meta"].get("sun_lights")
     if suns and o["target"] == "gltf":  # the extracted sun as KHR_lights_punctual beside the IBL
         extra["suns"] = suns
+    elif suns:  # other engines: the lights in the file's metadata (KTX2 key/value data, the .json of a DDS),
+        # as Filament's LightManager Type::SUN parameters for filament, bake's own description otherwise
+        from bake.ingest.sun import filament_sun
+
+        extra["metadata"] = {"bake.suns": [filament_sun(x) for x in suns] if o["target"] == "filament" else suns}
     write_for_target(out, o["target"], chain.arrays(), irradiance_sh=sh, roughness=chain.roughness,
                      overrange=o["overrange"], **extra)
     return {"node": node.name, "kind": "target", "settings": o}

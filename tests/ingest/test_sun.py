@@ -458,6 +458,9 @@ def test_filament_sun_parameters():
     assert f["type"] == "SUN" and angle_deg(-np.array(f["direction"]), c) < 0.1  # Filament: where the light goes
     assert np.allclose(np.array(f["color"]) * f["intensity"], 683.0 * np.array(L["illuminance_rgb"]), rtol=1e-12)
     assert f["sunAngularRadius"] == pytest.approx(L["source_radius_deg"])
+    # the light's JSON (what a chain's meta carries to the engine targets) gives the same parameters
+    again = sun.filament_sun(L)
+    assert again.keys() == f.keys() and all(np.allclose(again[k], f[k], rtol=1e-12) for k in f if k != "type")
 
 
 def test_a_config_source_can_extract_its_sun(tmp_path):

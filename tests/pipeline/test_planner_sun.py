@@ -53,6 +53,8 @@ def test_extracted_sun_reaches_the_gltf_target(tmp_path):
     import json
     import struct
 
+    import numpy as np
+
     from bake.pipeline import scheduler
 
     def glb_json(path):
@@ -64,12 +66,19 @@ def test_extracted_sun_reaches_the_gltf_target(tmp_path):
     for sun in ("extract", "keep"):
         data = {"bake": {"quality": "draft"},
                 "sources": {"sky": {"input": "procedural:sky:size=1024", "sun": sun}},
-                "scene": {"size": 32, "lut_size": 16, "targets": ["gltf"], "overrange": "clamp",
+                "scene": {"size": 32, "lut_size": 16, "targets": ["gltf", "filament"], "overrange": "clamp",
                           "materials": [{"name": "chrome", "metal": True, "roughness": [0.2, 0.2]}]}}
         cfg = C.from_dict(data, tmp_path / "c.toml", output_dir=tmp_path / sun)
         scheduler.run(cfg, cache=tmp_path / "cache")
         docs[sun] = glb_json(tmp_path / sun / "gltf.glb")
+        raw = (tmp_path / sun / "filament.ktx2").read_bytes()
+        k = raw.find(b"bake.suns\x00")
+        docs[sun + ".filament"] = json.loads(raw[k + 10:raw.index(b"\x00", k + 10)]) if k >= 0 else None
     lights = docs["extract"]["extensions"]["KHR_lights_punctual"]["lights"]
     assert len(lights) == 1 and lights[0]["type"] == "directional" and lights[0]["intensity"] > 0
     assert "EXT_lights_image_based" in docs["extract"]["extensions"]
     assert "KHR_lights_punctual" not in docs["keep"].get("extensions", {})
+    # the Filament target carries the sun as LightManager Type::SUN parameters in its KTX2 metadata
+    (fs,) = docs["extract.filament"]
+    assert fs["type"] == "SUN" and fs["intensity"] > 0 and 0 < fs["sunAngularRadius"] < 5
+    assert abs(np.linalg.norm(fs["direction"]) - 1) < 1e-9 and docs["keep.filament"] is None

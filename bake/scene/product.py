@@ -4,7 +4,50 @@ in the scene stage, not in bake.products, so that the products' shared module im
 product without a scene would run (bake.pipeline.keys hashes every module a product's code can
 import: the output gate's layouts included)."""
 
+import math
+from pathlib import Path
+
 from bake.products import BaseProduct, option_check
+
+SCENE_EXTS = (".gltf", ".glb")  # the scene files a scene product reads (glTF 2.0)
+
+
+class SettingChecks:
+    """The range checks of a scene product's check_settings over its settings `p`, each a ConfigError
+    naming the command's option (--key; option_check turns it into `products.<name>.<key>`)."""
+
+    def __init__(self, p):
+        self.p = p
+
+    def need(self, cond, key, what):
+        if not cond:
+            from bake.errors import ConfigError
+
+            raise ConfigError("--" + key.replace("_", "-"), what)
+
+    def integer(self, key, lo, hi):
+        v = self.p.get(key)
+        self.need(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi, key,
+                  f"{v!r} is out of range (expected an integer from {lo} to {hi})")
+
+    def number(self, key, lo, hi, lo_open=False):
+        v = self.p.get(key)
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v <= hi and (
+            v > lo if lo_open else v >= lo)
+        self.need(ok, key, f"{v!r} is out of range (expected a number {'>' if lo_open else '>='} {lo} and <= {hi})")
+
+    def positive(self, key, optional=False):
+        v = self.p.get(key)
+        if optional and v is None:
+            return
+        self.need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0, key,
+                  f"{v!r} (expected a finite number > 0)")
+
+    def scene(self):
+        """`scene` names a glTF 2.0 file by its extension (the file itself is validate's)."""
+        scene = self.p.get("scene")
+        self.need(isinstance(scene, str) and Path(scene).suffix.lower() in SCENE_EXTS, "scene",
+                  f"{scene!r} (expected a glTF 2.0 scene, .gltf or .glb)")
 
 
 class SceneProduct(BaseProduct):

@@ -15,19 +15,17 @@ write.LAYERS), `occlusion.<atlas>`, `error.irradiance.<atlas>` (the standard err
 without unwrapping again.
 """
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from bake.pipeline.presets import QUALITY_PRESETS
 from bake.products import EXR_FORMATS, setting
-from bake.scene.product import SceneProduct
+from bake.scene.product import SceneProduct, SettingChecks
 from bake.scene.bases import BASES, SH_RECONSTRUCTIONS
 from bake.products.lightmap.build import OCCLUSION_CHANNELS
 from bake.scene.lighting import SAMPLERS
 from bake.writers.packing import OVERRANGE_POLICIES
 
-SCENE_EXTS = (".gltf", ".glb")
 # Samples per texel and estimator for each quality preset. Measured RMS relative error of E over
 # the 81 floor texels of bake.scene.generate.open_box under a uniform sky (the sky seen through an
 # opening, F = 0.24 at the centre: the hard visibility case), supersample 2, Sobol: 12 % at 64,
@@ -49,33 +47,15 @@ def copy_path(out, scene):
 def check_settings(p):
     """The ranges and facts of a lightmap's settings, as ConfigErrors naming the command's option
     (option_check turns them into `products.<name>.<key>` in a config)."""
-    from bake.errors import ConfigError
-
-    def need(cond, key, what):
-        if not cond:
-            raise ConfigError("--" + key.replace("_", "-"), what)
-
-    def integer(key, lo, hi):
-        v = p.get(key)
-        need(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi, key,
-             f"{v!r} is out of range (expected an integer from {lo} to {hi})")
-
-    def positive(key, optional=False):
-        v = p.get(key)
-        if optional and v is None:
-            return
-        need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0, key,
-             f"{v!r} (expected a finite number > 0)")
-
+    chk = SettingChecks(p)
+    need, integer, positive = chk.need, chk.integer, chk.positive
     bases = p.get("bases")
     need(isinstance(bases, (list, tuple)) and bases and all(b in BASES for b in bases) and len(set(bases)) == len(bases),
          "bases", f"{bases!r} (expected a non-empty list of distinct lightmap bases from: {', '.join(BASES)})")
     occ = p.get("occlusion") or []
     need(isinstance(occ, (list, tuple)) and all(c in OCCLUSION_CHANNELS for c in occ) and len(set(occ)) == len(occ),
          "occlusion", f"{occ!r} (expected distinct occlusion channels from: {', '.join(OCCLUSION_CHANNELS)})")
-    scene = p.get("scene")
-    need(isinstance(scene, str) and Path(scene).suffix.lower() in SCENE_EXTS, "scene",
-         f"{scene!r} (expected a glTF 2.0 scene, .gltf or .glb)")
+    chk.scene()
     positive("texel_density")
     integer("atlas_size", 8, MAX_ATLAS)
     integer("atlases", 1, 64)

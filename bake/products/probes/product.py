@@ -16,15 +16,13 @@ table of these settings).
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 from bake.products import EXR_FORMATS, setting
-from bake.scene.product import SceneProduct
+from bake.scene.product import SceneProduct, SettingChecks
 from bake.products.probes.write import MAX_HEADER_PROBES
 from bake.scene.lighting import SAMPLERS
 from bake.writers.packing import OVERRANGE_POLICIES
 
-SCENE_EXTS = (".gltf", ".glb")
 # Rays per probe and estimator by quality preset; docs/probes.md ("Error vs rays") measures the
 # SH L2 interpolation error they give on the test scenes.
 RAYS_BY_QUALITY = {"draft": 128, "production": 512, "reference": 4096}
@@ -35,26 +33,9 @@ SH_ORDERS = (1, 2)
 
 def check_settings(p):
     """Ranges and facts of the settings, as ConfigErrors naming the command's option."""
-    from bake.errors import ConfigError
-
-    def need(cond, key, what):
-        if not cond:
-            raise ConfigError("--" + key.replace("_", "-"), what)
-
-    def number(key, lo, hi, lo_open=False):
-        v = p.get(key)
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v <= hi and (
-            v > lo if lo_open else v >= lo)
-        need(ok, key, f"{v!r} is out of range (expected a number {'>' if lo_open else '>='} {lo} and <= {hi})")
-
-    def integer(key, lo, hi):
-        v = p.get(key)
-        need(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi, key,
-             f"{v!r} is out of range (expected an integer from {lo} to {hi})")
-
-    scene = p.get("scene")
-    need(isinstance(scene, str) and Path(scene).suffix.lower() in SCENE_EXTS, "scene",
-         f"{scene!r} (expected a glTF 2.0 scene, .gltf or .glb)")
+    chk = SettingChecks(p)
+    need, number, integer = chk.need, chk.number, chk.integer
+    chk.scene()
     number("spacing", 0.0, 1e6, lo_open=True)
     box = p.get("box")
     if box is not None:

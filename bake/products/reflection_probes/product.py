@@ -10,16 +10,14 @@ into its key). The cache entry holds per probe k `capture.<k>` (6, N, N, 3) floa
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 from bake.products import setting
-from bake.scene.product import SceneProduct
+from bake.scene.product import SceneProduct, SettingChecks
 from bake.products.specular import MAPPINGS, QUALITY  # the prefilter's own choices
 from bake.scene.lighting import SAMPLERS
 from bake.writers.bc6h import DEFAULT_PROFILE as BC6H_DEFAULT
 from bake.writers.bc6h import PROFILES as BC6H_PROFILES
 
-SCENE_EXTS = (".gltf", ".glb")
 PROXIES = ("box", "sphere")
 FORMATS = ("rgba16f", "rgba32f", "bc6h")  # bc6h: BC6H_UF16 blocks (bake.writers.bc6h), radiance is never negative
 MAX_SIZE = 1024
@@ -47,20 +45,9 @@ def specular_materials(sc):
 
 def check_settings(p):
     """Ranges of the settings, as ConfigErrors naming the command's option."""
-    from bake.errors import ConfigError
-
-    def need(cond, key, what):
-        if not cond:
-            raise ConfigError("--" + key.replace("_", "-"), what)
-
-    def integer(key, lo, hi):
-        v = p.get(key)
-        need(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi, key,
-             f"{v!r} is out of range (expected an integer from {lo} to {hi})")
-
-    scene = p.get("scene")
-    need(isinstance(scene, str) and Path(scene).suffix.lower() in SCENE_EXTS, "scene",
-         f"{scene!r} (expected a glTF 2.0 scene, .gltf or .glb)")
+    chk = SettingChecks(p)
+    need, integer = chk.need, chk.integer
+    chk.scene()
     integer("size", 1, MAX_SIZE)
     integer("supersample", 1, 8)
     integer("samples", 2, 1 << 16)

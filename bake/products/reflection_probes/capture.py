@@ -217,6 +217,22 @@ def emissive_pdf(em, i, dist, cos_l):
     return np.where(ok, em.pmf[j] * dist * dist / np.where(ok, em.area[j] * np.abs(cos_l), 1.0), 0.0)
 
 
+def vndf_reflect(vl, alpha, u0, u1, t, b, n, v, ng, nov, base, metal, spec):
+    """GGX visible-normal samples (Heitz 2018) at points (k,) for sample pairs u0, u1 (k, m): the
+    local half vectors hl, the reflected directions w (k, m, 3), v.h, which directions are valid
+    (above the shading and the geometric surface), and the estimator weight F G2 / G1 of each
+    (the VNDF pdf cancels D G1 cos / 4 v.h). `vl`: the view in each point's (t, b, n) frame."""
+    hl = ggx_vndf_sample(np.broadcast_to(vl[:, None], u0.shape + (3,)), alpha[:, None], u0, u1)
+    h = Lt.local_to_world(hl, t[:, None], b[:, None], n[:, None])
+    voh = Lt._dot(v[:, None], h)
+    w = Lt._normalize(2.0 * voh[..., None] * h - v[:, None])
+    nol = Lt._dot(w, n[:, None])
+    ok = (nol > 0) & (Lt._dot(w, ng[:, None]) > 0) & (voh > 0)
+    F = fresnel(base[:, None], metal[:, None], spec[:, None], np.maximum(voh, 0.0))
+    wt = F * ggx_g2_over_g1(nov[:, None], np.maximum(nol, 1e-8), alpha[:, None])[..., None]
+    return hl, w, voh, ok, wt
+
+
 def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
     """The GGX term of the module docstring at points y (k, 3) seen from v (k, 3): (mean (k, 3),
     variance of the mean (k, 3), rays traced). counts: {"brdf", "env", "emissive", "area", "sun"}."""
@@ -274,14 +290,7 @@ def ggx_direct(sh, tracer, y, n, ng, v, prim, keys, counts, rng):
         for lo, hi in blocks(n_b):
             ids = np.arange(lo, hi, dtype=np.uint64)
             u0, u1 = rng(keys[:, None], ids[None, :], Lt.stream(S_SPEC_BRDF))
-            hl = ggx_vndf_sample(np.broadcast_to(vl[:, None], u0.shape + (3,)), alpha[:, None], u0, u1)
-            h = Lt.local_to_world(hl, t[:, None], b[:, None], n[:, None])
-            voh = Lt._dot(v[:, None], h)
-            w = Lt._normalize(2.0 * voh[..., None] * h - v[:, None])
-            nol = Lt._dot(w, n[:, None])
-            ok = (nol > 0) & (Lt._dot(w, ng[:, None]) > 0) & (voh > 0)
-            F = fresnel(base[:, None], metal[:, None], spec[:, None], np.maximum(voh, 0.0))
-            wt = F * ggx_g2_over_g1(nov[:, None], np.maximum(nol, 1e-8), alpha[:, None])[..., None]
+            hl, w, voh, ok, wt = vndf_reflect(vl, alpha, u0, u1, t, b, n, v, ng, nov, base, metal, spec)
             pb = np.where(ok, ggx_vndf_pdf(np.broadcast_to(vl[:, None], hl.shape), hl, alpha[:, None])
                           / (4.0 * np.where(voh > 0, voh, 1.0)), 0.0)
             est = np.zeros(w.shape)
@@ -395,14 +404,7 @@ def ggx_indirect(sh, tracer, y, n, ng, v, prim, keys, count, rng, *, bounces, se
         hi = min(lo + SAMPLE_BLOCK, count)
         ids = np.arange(lo, hi, dtype=np.uint64)
         u0, u1 = rng(keys[:, None], ids[None, :], Lt.stream(S_SPEC_INDIRECT))
-        hl = ggx_vndf_sample(np.broadcast_to(vl[:, None], u0.shape + (3,)), alpha[:, None], u0, u1)
-        h = Lt.local_to_world(hl, t[:, None], b[:, None], n[:, None])
-        voh = Lt._dot(v[:, None], h)
-        w = Lt._normalize(2.0 * voh[..., None] * h - v[:, None])
-        nol = Lt._dot(w, n[:, None])
-        ok = (nol > 0) & (Lt._dot(w, ng[:, None]) > 0) & (voh > 0)
-        F = fresnel(base[:, None], metal[:, None], spec[:, None], np.maximum(voh, 0.0))
-        wt = F * ggx_g2_over_g1(nov[:, None], np.maximum(nol, 1e-8), alpha[:, None])[..., None]
+        hl, w, voh, ok, wt = vndf_reflect(vl, alpha, u0, u1, t, b, n, v, ng, nov, base, metal, spec)
         est = np.zeros(w.shape)
         idx = np.flatnonzero(ok)
         if len(idx):

@@ -36,6 +36,17 @@ CONTAINERS = (".ktx2", ".dds", ".exr")
 
 
 
+def check_container_options(ext, zstd, dds_header):
+    """--zstd only for a .ktx2 OUT, --dds-header only for a .dds one (`ext`: OUT's lower-case
+    extension): ConfigErrors naming the option, before any work."""
+    from bake.errors import ConfigError
+
+    if zstd and ext != ".ktx2":
+        raise ConfigError("--zstd", f"zstd supercompression is a KTX2 feature (expected OUT .ktx2, got {ext})")
+    if dds_header and ext != ".dds":
+        raise ConfigError("--dds-header", f"applies to .dds output only (got {ext})")
+
+
 def _metadata_values(metadata):
     out = {}
     for key, value in (metadata or {}).items():

@@ -45,10 +45,9 @@ def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
         raise ConfigError(out, f"unknown extension {ext or '(none)'!r} (expected one of {' '.join(EXTS)})")
     if ext not in TEXTURE_EXTS:
         check_image_options(out, fmt, zstd, dds_header)
-    if zstd and ext != ".ktx2":
-        raise ConfigError("--zstd", f"zstd supercompression is a KTX2 feature (expected OUT .ktx2, got {ext})")
-    if dds_header and ext != ".dds":
-        raise ConfigError("--dds-header", f"applies to .dds output only (got {ext})")
+    from bake.writers.texture import check_container_options
+
+    check_container_options(ext, zstd, dds_header)
     dfg.validate(size, samples, kind)
     if ext in TEXTURE_EXTS:
         texture_format(len(dfg.CHANNELS[kind]), fmt, out)

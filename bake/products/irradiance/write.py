@@ -57,10 +57,9 @@ def check_output(out, names, fmt=None, zstd=False, dds_header=None, bc6h=None):
             raise ConfigError("--format", f"an image map holds {' or '.join(EXR_FORMATS)}, not {fmt} "
                                           f"(write .ktx2 or .dds for it)")
         pixel_type(out if ext in IMAGE_EXTS else "map.exr", fmt)
-    if zstd and ext != ".ktx2":
-        raise ConfigError("--zstd", f"zstd supercompression is a KTX2 feature (expected OUT .ktx2, got {ext})")
-    if dds_header and ext != ".dds":
-        raise ConfigError("--dds-header", f"applies to .dds output only (got {ext})")
+    from bake.writers.texture import check_container_options
+
+    check_container_options(ext, zstd, dds_header)
     if ext == ".exr" and fmt not in (None, "rgba16f", "rgba32f"):
         raise ConfigError("--format", f"OpenEXR holds half or float channels, not {fmt} (expected rgba16f or rgba32f)")
     from bake.writers.bc6h import check_pairing

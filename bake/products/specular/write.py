@@ -99,10 +99,9 @@ def plan_output(out, *, size, layout, lobe, mapping, min_size, target, fmt, zstd
 
 
 def _tex_options(ext, zstd, dds_header, bc6h):
-    if zstd and ext != ".ktx2":
-        raise ConfigError("--zstd", f"zstd supercompression is a KTX2 feature (expected OUT .ktx2, got {ext})")
-    if dds_header and ext != ".dds":
-        raise ConfigError("--dds-header", f"applies to .dds output only (got {ext})")
+    from bake.writers.texture import check_container_options
+
+    check_container_options(ext, zstd, dds_header)
     opts = {}
     if zstd:
         opts["supercompress"] = "zstd"

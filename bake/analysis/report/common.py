@@ -77,3 +77,21 @@ def measure_once(name, size, say, sweep):
     rec = sweep(size)
     rec["figures"] = [f"{name}_error_time.png"]
     return [(rec, {})]
+
+
+def timed_bake(build, s, env, reps):
+    """`build.bake(s, env)` timed best of `reps` -> (best wall seconds, the result of that fastest
+    call): its stage seconds are the ones the best time is made of (the arrays are the same for
+    every call: the scene products' bakes are deterministic)."""
+    best = {}
+
+    def once():
+        t0 = time.perf_counter()
+        out = build.bake(s, env)
+        dt = time.perf_counter() - t0
+        if not best or dt < best["dt"]:
+            best.update(dt=dt, baked=out)
+        return out
+
+    secs, _ = best_of(once, reps)
+    return secs, best["baked"]

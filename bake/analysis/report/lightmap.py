@@ -75,14 +75,13 @@ References
 
 import math
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from bake.analysis.arealights.geometry import polygon_form_factor
-from bake.analysis.report.common import REPEATS, best_of, pareto, setting
+from bake.analysis.report.common import REPEATS, pareto, setting, timed_bake
 from bake.envmap import LUMA, REC709
 
 SCENES = ("open_box", "two_rooms", "point_over_plane")
@@ -477,23 +476,6 @@ REFERENCES = {
 }
 
 
-def _timed_bake(build, s, env, reps):
-    """(best wall seconds, the Baked of that fastest call): its stage seconds are the ones the
-    best time is made of (the arrays are the same for every call: the bake is deterministic)."""
-    best = {}
-
-    def once():
-        t0 = time.perf_counter()
-        out = build.bake(s, env)
-        dt = time.perf_counter() - t0
-        if not best or dt < best["dt"]:
-            best.update(dt=dt, baked=out)
-        return out
-
-    secs, _ = best_of(once, reps)
-    return secs, best["baked"]
-
-
 def sweep_scene(name, size, folder, say=lambda msg: None):
     """-> (record, panel rows) of one scene (module docstring)."""
     from bake.products.lightmap import build
@@ -509,7 +491,7 @@ def sweep_scene(name, size, folder, say=lambda msg: None):
         for S in ladder:
             say(f"lightmap: {name}, {fam}, S={S}")
             s = settings_for(name, size, path, S, sampler, bases)
-            secs, baked = _timed_bake(build, s, env, reps)
+            secs, baked = timed_bake(build, s, env, reps)
             tx = texels(baked, EXACT[name])
             err, counts, used = error_of(name, tx, baked)
             rays = int(sum(baked.meta["rays"].values()))

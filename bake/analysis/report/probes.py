@@ -46,11 +46,10 @@ relocation, the visibility test alone, and all of them.
 
 import math
 import tempfile
-import time
 
 import numpy as np
 
-from bake.analysis.report.common import REPEATS, best_of, pareto, setting
+from bake.analysis.report.common import REPEATS, pareto, setting, timed_bake
 
 SKY = 1000.0  # nits
 SUN_LUX = 1.0e5
@@ -216,18 +215,7 @@ def sweep_scene(name, size, folder, say=lambda msg: None):
     for R in (RAYS_TWO_ROOMS if name == "two_rooms" else RAYS)[size]:
         say(f"probes: {name}, rays={R}")
         s = settings_for(name, path, R)
-        best = {}
-
-        def once():
-            t0 = time.perf_counter()
-            out = build.bake(s, env)
-            dt = time.perf_counter() - t0
-            if not best or dt < best["dt"]:
-                best.update(dt=dt, baked=out)
-            return out
-
-        secs, _ = best_of(once, REPEATS[size])
-        baked = best["baked"]
+        secs, baked = timed_bake(build, s, env, REPEATS[size])
         vol = read_volume(baked)
         err = errors(name, vol, x, n, side, Eref, sunlit)
         err["sh_l1"] = errors(name, vol, x, n, side, Eref, sunlit, sh_order=1)["value"]

@@ -642,6 +642,13 @@ def disk_irradiance(light, normals):
     return cap_irradiance(z, np.full_like(z, s2))[:, None] * np.asarray(light["radiance"], np.float64)[None, :]
 
 
+def sharp_materials(materials):
+    """The materials whose specular lobe sees a sun's shape: not diffuse-only, smallest roughness
+    <= SUN_MATTERS_ROUGHNESS (the material side of sun_matters)."""
+    return [m for m in materials if not m.get("diffuse_only")
+            and float(np.atleast_1d(m.get("roughness", [0.0, 1.0]))[0]) <= SUN_MATTERS_ROUGHNESS]
+
+
 def sun_matters(materials, light):
     """Whether `sun = "extract"` changes what a scene's materials show, and why: (bool, reason).
 
@@ -653,10 +660,9 @@ def sun_matters(materials, light):
     diffuse_only, sheen). `light`: one of Extraction.lights (or its JSON), or None."""
     if light is None:
         return False, "no compact dominant source was found (nothing to extract)"
-    lobes = [m for m in materials if not m.get("diffuse_only")]
-    if not lobes:
+    if not any(not m.get("diffuse_only") for m in materials):
         return False, "every material is diffuse-only (the irradiance carries the sun's power exactly)"
-    sharp = [m for m in lobes if float(np.atleast_1d(m.get("roughness", [0.0, 1.0]))[0]) <= SUN_MATTERS_ROUGHNESS]
+    sharp = sharp_materials(materials)
     if not sharp:
         return False, (f"every specular material is rougher than {SUN_MATTERS_ROUGHNESS:g} (the split sum's sun "
                        "error is small there)")

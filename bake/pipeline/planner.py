@@ -341,12 +341,12 @@ def plan(scene, sources, where="config", base_dir=None) -> Plan:
     # known when it is read, so the plan states the material side and the bake the rest.
     src_settings = sources.get(src, {}) if isinstance(sources, dict) else {}
     if src_settings.get("sun") == "extract":
-        from bake.ingest.sun import SUN_MATTERS_ROUGHNESS, sun_matters
+        from bake.ingest.sun import SUN_MATTERS_ROUGHNESS, sharp_materials, sun_matters
 
         # a stand-in light (found or not is the bake's to say): the rule's material side
         matters, why = sun_matters(mats, {"fraction": 0.0}) if env_light else (False, "no environment light")
         if matters:
-            sharp = why.split(":")[0]
+            sharp = ", ".join(m.get("name", "?") for m in sharp_materials(mats))
             decisions.append(Decision("sun", "source", True,
                                       f"source {src} says sun = \"extract\" and {sharp} (specular at roughness <= "
                                       f"{SUN_MATTERS_ROUGHNESS:g}) would see the split sum spread a sun: its compact "

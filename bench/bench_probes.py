@@ -31,7 +31,7 @@ def main():
     a = ap.parse_args()
     from bake import ingest
     from bake.products import get
-    from bake.products.lightmap.build import environment
+    from bake.scene.shading import environment
     from bake.products.probes import build
     from bake.scene import generate, gltf
     from bake.scene import lighting as Lt

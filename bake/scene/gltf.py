@@ -146,7 +146,7 @@ class _Invalid(Exception):
 
 
 @contextmanager
-def _reporting(error_type, where):
+def reporting(error_type, where):
     try:
         yield
     except _Invalid as e:
@@ -251,7 +251,7 @@ class _Doc:
     buffers: dict = field(default_factory=dict)
 
 
-def _load(path):
+def load_document(path):
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -566,7 +566,7 @@ def quaternion_matrix(q):
     ])
 
 
-def _walk(doc):
+def walk(doc):
     """[(node index, world matrix 4x4, parent index or None)] of the scene, depth-first pre-order."""
     gltf = doc.gltf
     nodes = gltf.nodes
@@ -621,7 +621,7 @@ def _walk(doc):
     return out
 
 
-def _node_name(doc, i):
+def node_name(doc, i):
     name = doc.gltf.nodes[i].name
     return name if isinstance(name, str) and name else f"nodes[{i}]"
 
@@ -773,16 +773,16 @@ def _instances(doc, i, world, flags, cache, stats):
         weights = _numbers(mesh.weights, f"meshes[{m}].weights")
     if node.skin is not None:
         log.warning("%s: nodes[%d] %r is skinned; skinning is not applied (read in its bind pose under the node)",
-                    doc.path, i, _node_name(doc, i))
+                    doc.path, i, node_name(doc, i))
 
     A, t = world[:3, :3], world[:3, 3]
     if not np.any(A):
         # sec. 3.5.3 implementation note: a zero scale on all axes hides a node; it has no surface
-        log.warning("%s: nodes[%d] %r has a zero world scale; its mesh is skipped", doc.path, i, _node_name(doc, i))
+        log.warning("%s: nodes[%d] %r has a zero world scale; its mesh is skipped", doc.path, i, node_name(doc, i))
         return []
     condition = np.linalg.cond(A)
     if not condition <= SINGULAR_CONDITION:
-        raise _Invalid(f"nodes[{i}] {_node_name(doc, i)!r}: world transform singular or nearly so (condition number "
+        raise _Invalid(f"nodes[{i}] {node_name(doc, i)!r}: world transform singular or nearly so (condition number "
                        f"{condition:.3g}) (expected an invertible scale: normals need the inverse transpose)")
     A_inv_T = np.linalg.inv(A).T
     flip = np.linalg.slogdet(A)[0] < 0.0  # the sign alone: det itself can overflow
@@ -793,7 +793,7 @@ def _instances(doc, i, world, flags, cache, stats):
         if key not in cache:
             cache[key] = _read_primitive(doc, m, p, weights)
         prim = cache[key]
-        name = _node_name(doc, i) if len(primitives) == 1 else f"{_node_name(doc, i)}/{p}"
+        name = node_name(doc, i) if len(primitives) == 1 else f"{node_name(doc, i)}/{p}"
         with np.errstate(over="ignore", invalid="ignore"):  # overflow is tested just below
             positions = prim.positions @ A.T + t
         if not np.isfinite(positions).all():  # a huge node scale can overflow what was finite
@@ -903,7 +903,7 @@ def _node_lights(doc, i, world, flags, bake_extras, punctual):
     """The lights node i carries: its KHR_lights_punctual instance and its extras.bake.light."""
     node = doc.gltf.nodes[i]
     what = f"nodes[{i}]"
-    name = _node_name(doc, i)
+    name = node_name(doc, i)
     A, position = world[:3, :3], world[:3, 3]
     out = []
     ext = _table(node.extensions or {}, f"{what}.extensions")
@@ -1055,7 +1055,7 @@ def _load_sidecar(file):
         raise ConfigError(file, f"cannot be read: {e.strerror or e} (expected a readable TOML sidecar)") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(file, f"bad TOML: {_one_line(e)} (expected a TOML sidecar)") from None
-    with _reporting(ConfigError, file):
+    with reporting(ConfigError, file):
         _known_keys(data, SIDECAR_TABLES, "(top level)")
         _table(data.get("nodes", {}), "nodes")
         _table(data.get("scene", {}), "scene")
@@ -1084,9 +1084,9 @@ def input_files(path, sidecar=None):
     buffer order; data: URIs are inside the file) and the sidecar (the one given, else
     <stem>.bake.toml beside the scene when present). A product keys its cache entry on them."""
     path = Path(path)
-    doc = _load(path)
+    doc = load_document(path)
     out = [path]
-    with _reporting(InputError, path):
+    with reporting(InputError, path):
         for i, buf in enumerate(doc.raw.get("buffers", [])):
             uri = buf.get("uri") if isinstance(buf, dict) else None
             if isinstance(uri, str) and not uri.startswith("data:"):
@@ -1100,25 +1100,25 @@ def input_files(path, sidecar=None):
 def read(path, sidecar=None):
     """The Scene of a .gltf / .glb file, with the sidecar applied (see the module docstring)."""
     path = Path(path)
-    doc = _load(path)
+    doc = load_document(path)
     side_file = _sidecar_file(path, sidecar)
     side = _load_sidecar(side_file) if side_file is not None else {}
 
-    with _reporting(InputError, path):
-        walk = _walk(doc)
+    with reporting(InputError, path):
+        order = walk(doc)
         names = {}
-        for i, _, _ in walk:
-            names.setdefault(_node_name(doc, i), []).append(i)
-        own = {i: _check_flags(_bake_extras(doc, i), f"nodes[{i}].extras.bake", EXTRAS_KEYS) for i, _, _ in walk}
-    with _reporting(ConfigError, side_file):
+        for i, _, _ in order:
+            names.setdefault(node_name(doc, i), []).append(i)
+        own = {i: _check_flags(_bake_extras(doc, i), f"nodes[{i}].extras.bake", EXTRAS_KEYS) for i, _, _ in order}
+    with reporting(ConfigError, side_file):
         override = _sidecar_nodes(side, names)
 
-    with _reporting(InputError, path):
+    with reporting(InputError, path):
         materials = [_material(doc, k) for k in range(len(doc.gltf.materials))]
         punctual = _punctual_lights(doc)
         defaults = {"lightmapped": False, "static": True, "casts_shadows": True, "texel_density": None}
         effective, meshes, lights, cache, stats = {}, [], [], {}, {"degenerate": 0}
-        for i, world, parent in walk:  # pre-order: a parent's flags are known before its children's
+        for i, world, parent in order:  # pre-order: a parent's flags are known before its children's
             flags = dict(defaults if parent is None else effective[parent])
             flags.update(own[i])
             flags.update(override.get(i, {}))
@@ -1128,7 +1128,7 @@ def read(path, sidecar=None):
         extras = {}
         if doc.gltf.scene is not None and isinstance(doc.gltf.scenes[doc.gltf.scene].extras, dict):
             extras.update(doc.gltf.scenes[doc.gltf.scene].extras)
-    with _reporting(ConfigError, side_file):
+    with reporting(ConfigError, side_file):
         lights += [_sidecar_light(spec, k) for k, spec in enumerate(side.get("lights", []))]
         extras.update(side.get("scene", {}))
 

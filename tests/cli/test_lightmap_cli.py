@@ -48,7 +48,7 @@ def test_writes_the_planned_files_the_json_and_the_gltf_copy(tmp_path, box, caps
     copy = gltf.read(out / "x.glb")
     floor = [m for m in copy.meshes if m.name == "floor"][0]
     assert floor.uv1 is not None and floor.uv1.min() >= 0 and floor.uv1.max() <= 1
-    node = [n for n in gltf._load(out / "x.glb").raw["nodes"] if n.get("name") == "floor"][0]
+    node = [n for n in gltf.load_document(out / "x.glb").raw["nodes"] if n.get("name") == "floor"][0]
     assert node["extras"]["bake"]["lightmap"]["files"] == {"irradiance": ["x.irradiance.0.exr"]}
     import OpenImageIO as oiio
 

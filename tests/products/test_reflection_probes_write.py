@@ -92,7 +92,7 @@ def test_the_cube_array_holds_each_probes_chain_layer_major(room, tmp_path):
     assert doc["chain"]["sizes"] == [8, 4, 2, 1] and doc["chain"]["roughness"] == pytest.approx([0, 1 / 3, 2 / 3, 1])
     assert pr["relative_error"] == error["values"][1] > 0
     # the glTF copy: the source's scene plus extras naming the texture, the JSON and every probe
-    raw = gltf._load(out.parent / "p.gltf").raw
+    raw = gltf.load_document(out.parent / "p.gltf").raw
     ref = raw["scenes"][raw.get("scene", 0)]["extras"]["bake_reflection_probes"]
     assert ref["texture"] == "p.ktx2" and ref["description"] == "p.json"
     assert [(p["name"], p["layer"]) for p in ref["probes"]] == [("probe0", 0), ("probe1", 1)]

@@ -84,7 +84,7 @@ def _stats(x):
 
 def bake(s, env, reporter=None):
     from bake import runtime
-    from bake.products.lightmap.build import diffuse_albedo, emissive_triangles, environment, scene_offset
+    from bake.scene.shading import diffuse_albedo, emissive_triangles, environment, scene_offset
     from bake.products.probes.shade import sh_irradiance_at
     from bake.scene.rays import TracerPool
 

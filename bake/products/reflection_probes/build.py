@@ -9,18 +9,10 @@ from bake.errors import InputError
 from bake.products.reflection_probes import capture as C
 from bake.products.reflection_probes import place as P
 from bake.scene.product import SceneProduct
-
+from bake.scene.shading import samples_for  # one sub-direction of n: the lightmap's rule
 
 scene_path = SceneProduct.scene_path
 sidecar_path = SceneProduct.sidecar_path
-
-
-def samples_for(S, n):
-    """lighting.Samples of one sub-direction of a texel with n of them: ceil(S / n) per estimator
-    (>= 2, the least a standard error needs) -- the lightmap's rule (its samples_for)."""
-    from bake.products.lightmap.build import samples_for as lightmap_samples
-
-    return lightmap_samples(S, n)
 
 
 def relative_error(value, error, luma):
@@ -36,7 +28,7 @@ def bake(s, env):
     from bake import runtime
     from bake.envmap import LUMA, REC709, EnvMap
     from bake.products import specular as sp
-    from bake.products.lightmap.build import environment
+    from bake.scene.shading import environment
     from bake.scene import gltf
     from bake.scene.rays import TracerPool
 

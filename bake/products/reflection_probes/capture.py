@@ -42,7 +42,7 @@ light, and with bounces > 0 the diffuse light of the surfaces it reflects: per p
            from the integrator with bounces - 1 (`ggx_indirect`): the glossy floor mirrors the lit
            walls. Glossy-to-glossy paths (a mirror in a mirror) stay out.
 
-Shadow rays start at the pushed point (bake.products.lightmap.build.scene_offset, the push the
+Shadow rays start at the pushed point (bake.scene.shading.scene_offset, the push the
 lightmap's gather uses) and stop SHADOW_EPSILON short of a light point. Random numbers: the
 integrator's counter-based generator keyed by (probe, texel, sub-direction), streams of their
 own (S_SPEC_*), so a texel's value does not depend on the batch or the thread count.
@@ -138,7 +138,7 @@ class Shading:
         self.scene_lights = list(scene.lights)
         self.lights = [Lt.light_source(light, i) for i, light in enumerate(scene.lights)]
         M = float(np.abs(V).max()) if len(V) else 1.0
-        from bake.products.lightmap.build import scene_offset
+        from bake.scene.shading import scene_offset
 
         self.offset = scene_offset(M)
 

@@ -100,17 +100,17 @@ def probe_nodes(path):
     """[(name, world position)] of the nodes whose extras hold `reflection_probe` (true or a table)."""
     from bake.scene import gltf
 
-    doc = gltf._load(path)
+    doc = gltf.load_document(path)
     out = []
-    with gltf._reporting(InputError, path):
-        for i, world, _ in gltf._walk(doc):
+    with gltf.reporting(InputError, path):
+        for i, world, _ in gltf.walk(doc):
             extras = doc.gltf.nodes[i].extras
             flag = extras.get("reflection_probe") if isinstance(extras, dict) else None
             if flag is None or flag is False:
                 continue
             if not (flag is True or isinstance(flag, dict)):
                 raise InputError(path, f"nodes[{i}].extras.reflection_probe: {flag!r} (expected true or a table)")
-            name = (flag.get("name") if isinstance(flag, dict) else None) or gltf._node_name(doc, i)
+            name = (flag.get("name") if isinstance(flag, dict) else None) or gltf.node_name(doc, i)
             out.append((str(name), np.asarray(world, np.float64)[:3, 3].copy()))
     return out
 

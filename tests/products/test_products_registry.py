@@ -156,7 +156,7 @@ def test_a_broken_protocol_is_refused(tmp_path, monkeypatch):
 def test_nothing_below_the_cli_imports_it():
     code = ("import sys, bake.pipeline.graph, bake.pipeline.config, bake.products\n"
             "for p in bake.products.registry().values(): pass\n"
-            "import bake.products.specular.write, bake.products.dfg.write, bake.products.ltc.write, "
+            "import bake.products.specular.write, bake.writers.brdf_table, bake.products.ltc.write, "
             "bake.products.irradiance.write\n"
             "print(sorted(m for m in sys.modules if m.startswith('bake.cli')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)

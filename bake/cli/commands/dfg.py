@@ -8,18 +8,16 @@ goes through the one range policy (--overrange, bake.writers.packing.fit_range).
 channel; textures pad a one-channel table (cloth) with a zero second one.
 """
 
-from pathlib import Path
 
 import click
 
 from bake.cli.commands._common import OutputPath, product_options
 from bake.cli.commands._output import OVERRANGE_HELP
-from bake.errors import ConfigError
 from bake.writers.packing import OVERRANGE_POLICIES
 from bake.products import dfg
 
-from bake.products.dfg.write import (EXTS, FOUR_CHANNEL, TEXTURE_EXTS, TEXTURE_FORMATS, TWO_CHANNEL,  # noqa: F401
-                                     check_image_options, texture_format, texture_texels, write_table)
+from bake.writers.brdf_table import (EXTS, FOUR_CHANNEL, TEXTURE_EXTS, TEXTURE_FORMATS, TWO_CHANNEL,  # noqa: F401
+                                     check_image_options, check_output, texture_format, texture_texels, write_table)
 
 
 @click.command()
@@ -40,14 +38,7 @@ from bake.products.dfg.write import (EXTS, FOUR_CHANNEL, TEXTURE_EXTS, TEXTURE_F
               help=OVERRANGE_HELP)
 def command(out, size, samples, kind, fmt, zstd, dds_header, overrange):
     """Bake the split-sum DFG table: single (A, B), multiscatter (B, A+B), cloth (C) or all."""
-    ext = Path(out).suffix.lower()
-    if ext not in EXTS:
-        raise ConfigError(out, f"unknown extension {ext or '(none)'!r} (expected one of {' '.join(EXTS)})")
-    if ext not in TEXTURE_EXTS:
-        check_image_options(out, fmt, zstd, dds_header)
-    from bake.writers.texture import check_container_options
-
-    check_container_options(ext, zstd, dds_header)
+    ext = check_output(out, EXTS, fmt, zstd, dds_header)
     dfg.validate(size, samples, kind)
     if ext in TEXTURE_EXTS:
         texture_format(len(dfg.CHANNELS[kind]), fmt, out)

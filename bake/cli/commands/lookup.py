@@ -9,15 +9,12 @@ output format follows OUT's extension: .ktx2 / .dds (rg16f for (t, dr), rgba16f 
 .json, .h. Every image and texture goes through the one range policy (--overrange).
 """
 
-from pathlib import Path
-
 import click
 
 from bake.cli.commands._common import InputSpec, OutputPath, product_options
 from bake.cli.commands._output import overrange_option
-from bake.errors import ConfigError
 from bake.products import lookup
-from bake.products.dfg.write import TEXTURE_EXTS, TEXTURE_FORMATS, check_image_options, texture_format
+from bake.writers.brdf_table import TEXTURE_EXTS, TEXTURE_FORMATS, check_output, texture_format
 from bake.products.lookup.write import EXTS
 
 
@@ -42,14 +39,7 @@ def command(out, size, taps, chain_size, mapping, envs, fmt, zstd, dds_header, o
     from bake.products import get
     from bake.products.lookup.write import snippet_paths
 
-    ext = Path(out).suffix.lower()
-    if ext not in EXTS:
-        raise ConfigError(out, f"unknown extension {ext or '(none)'!r} (expected one of {' '.join(EXTS)})")
-    if ext not in TEXTURE_EXTS:
-        check_image_options(out, fmt, zstd, dds_header)
-    from bake.writers.texture import check_container_options
-
-    check_container_options(ext, zstd, dds_header)
+    ext = check_output(out, EXTS, fmt, zstd, dds_header)
     envs = list(envs) or list(lookup.FIT_ENVS)
     lookup.validate(size, taps, envs, chain_size, mapping)
     if ext in TEXTURE_EXTS:

@@ -37,7 +37,7 @@ class DFG(BaseProduct):
         return arrays["table"]
 
     def write(self, out, arrays, meta, ws, source_label=None):
-        from bake.products.dfg.write import write_table
+        from bake.writers.brdf_table import write_table
 
         return write_table(out, arrays["table"], meta, name=f"bake_dfg_{meta['kind']}", fmt=ws.get("texel_format"),
                            overrange=ws.get("overrange", "error"), zstd=ws.get("zstd", False),

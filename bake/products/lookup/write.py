@@ -1,5 +1,5 @@
 """Writers of a fitted lookup table by OUT's extension, as the DFG table is shipped
-(bake/products/dfg/write.py): .ktx2 / .dds textures (rg16f / rg32f for (t, dr), rgba16f / rgba32f
+(bake/writers/brdf_table.py): .ktx2 / .dds textures (rg16f / rg32f for (t, dr), rgba16f / rgba32f
 for the two-tap (t1, t2, dr)), .exr (half, or float with rgba32f), .json, .h; and beside every
 table the shader snippets that read it, OUT's stem + .glsl / .hlsl (`snippets`). PNG is not a
 container for it: dr is negative where the fit sharpens the lobe.
@@ -115,7 +115,7 @@ def hlsl(meta):
 def write_lookup(out, table, meta, fmt=None, overrange="error", zstd=False, dds_header=None):
     """Write the table by OUT's extension and the snippets beside it, as one set. Returns the paths."""
     from bake.fileio import atomic_set, write_text
-    from bake.products.dfg.write import write_table
+    from bake.writers.brdf_table import write_table
 
     ext = Path(out).suffix.lower()
     if ext not in EXTS:

@@ -1,5 +1,6 @@
 """Writers of a BRDF table (H, W, C) by OUT's extension (bake/cli/commands/dfg.py's docstring):
-.ktx2 / .dds textures, .exr / .png images, .json, .h."""
+.ktx2 / .dds textures, .exr / .png images, .json, .h. The DFG and the fitted-lookup products write
+through it, and their commands check OUT with `check_output` before any work."""
 
 from pathlib import Path
 
@@ -40,6 +41,20 @@ def check_image_options(path, fmt, zstd, dds_header):
     if zstd or dds_header or (fmt and (ext != ".exr" or fmt not in FOUR_CHANNEL)):
         raise ConfigError(path, f"--zstd, --dds-header and --format {'/'.join(TWO_CHANNEL)} apply to .ktx2 / .dds output, "
                                 f"--format {'/'.join(FOUR_CHANNEL)} to .exr too, not to {ext}")
+
+
+def check_output(out, exts, fmt, zstd, dds_header):
+    """OUT's extension among `exts` and the texture options that fit it (image options on an
+    image or table, --zstd / --dds-header on their container); returns the extension."""
+    from bake.writers.texture import check_container_options
+
+    ext = Path(out).suffix.lower()
+    if ext not in exts:
+        raise ConfigError(out, f"unknown extension {ext or '(none)'!r} (expected one of {' '.join(exts)})")
+    if ext not in TEXTURE_EXTS:
+        check_image_options(out, fmt, zstd, dds_header)
+    check_container_options(ext, zstd, dds_header)
+    return ext
 
 
 def write_table(path, table, meta, name, fmt=None, overrange="error", zstd=False, dds_header=None):

@@ -355,3 +355,121 @@ def test_json_only_writes_the_json_alone(run, tmp_path):
     files = report.write(tmp_path, rep, {"x.png": b"not written"}, json_only=True)
     assert sorted(os.listdir(tmp_path)) == ["report.json"] and len(files) == 1
     assert json.loads((tmp_path / "report.json").read_text()) == rep
+
+
+# ---------------------------------------------------------------------------- per panorama class
+# bake/analysis/report/specular_classes.py: sky, sun, interior, each method for the bright texels.
+# Near the front: no setting beats the chosen method at the production count by more than
+# FRONT_ERROR_TOL in error (NOISE: the estimator's spread, as above) AND FRONT_TIME_TOL in kernel
+# CPU seconds at once. 2x in time: the timed calls take 0.01-0.2 CPU-s at --size small, where one
+# run to the next on the shared 2-core machine differs by up to ~2x (measured: the same chain's
+# CPU seconds 0.012 .. 0.031 across methods that run bit-identical chains on the sky).
+FRONT_ERROR_TOL = 1.0 + NOISE
+FRONT_TIME_TOL = 2.0
+
+
+def _classes(rep):
+    sec = rep["specular_classes"]
+    assert sec["available"], sec
+    return sec
+
+
+def test_specular_classes_section_has_every_class_and_method(run):
+    from bake.analysis import report as R
+
+    out, rep, _ = run
+    sec = _classes(rep)
+    assert "specular_classes" in R.section_names()  # --only specular_classes
+    md = (out / "report.md").read_text()
+    assert "## Specular: error against time per class" in md
+    assert [c["class"] for c in sec["classes"]] == ["sky", "sun", "interior"]
+    for c in sec["classes"]:
+        methods = {s["params"]["method"] for s in c["settings"]}
+        assert len(methods) >= 3 and {sec["chosen"], sec["before"]} <= methods, (c["class"], methods)
+        assert (out / c["figure"]).read_bytes()[:8] == PNG_MAGIC and f"]({c['figure']})" in md
+        # the class an environment stands for is the one the stated rule gives it
+        assert [r["class"] for r in sec["classified"] if r["env"] == c["env"]] == [c["class"]]
+        for s in c["settings"]:
+            assert np.isfinite(s["error"]["value"]) and s["error"]["value"] > 0 and s["seconds"] > 0, s["id"]
+        # the chosen method and the one before it are the same chain where there are <= 64 lights
+        same = all(s["same_as_chosen"] for s in c["settings"] if s["params"]["method"] == sec["before"])
+        assert same == (max(v[0] for v in c["lights"].values()) <= 64), (c["class"], c["lights"])
+
+
+def test_specular_class_error_falls_with_samples(run):
+    """Per class and method, ordered by samples: error[k+1] <= (1 + NOISE) error[k] and the last
+    <= 0.5 x the first (16x the samples: noise alone would fall 4x; the floor is the blur bias
+    and, for plain IS, the texel-centre difference)."""
+    _, rep, _ = run
+    for c in _classes(rep)["classes"]:
+        for m in {s["params"]["method"] for s in c["settings"]}:
+            seq = _along([s for s in c["settings"] if s["params"]["method"] == m], "samples")
+            e = [s["error"]["value"] for s in seq]
+            assert len(e) >= 3, (c["class"], m)
+            for a, b in zip(e, e[1:]):
+                assert b <= (1 + NOISE) * a, (c["class"], m, e)
+            assert e[-1] <= 0.5 * e[0], (c["class"], m, e)
+
+
+def test_chosen_method_is_near_the_front_at_the_production_count(run):
+    """No method but the 8x-mean threshold beats the chosen one at S = 96 by more than the
+    tolerances (FRONT_*). The 8x threshold does, in error, on the sun and the interior: it makes
+    the halo texels between 8x and 16x the mean lights too (docs/specular.md: kept at 16x because
+    8x changes the sun-only outputs); pinned here so the report's claim fails when it stops being
+    true. On the sky (no texel above 8x the mean) it is the chosen chain itself."""
+    from bake.analysis.report.specular_classes import beaten_by
+
+    _, rep, _ = run
+    sec = _classes(rep)
+    for c in sec["classes"]:
+        prod = [s for s in c["settings"] if s["chosen"] and s["params"]["samples"] == 96]
+        assert len(prod) == 1 and prod[0]["preset"] == "production"
+        beaten = beaten_by(c["settings"], prod[0], FRONT_ERROR_TOL, FRONT_TIME_TOL)
+        assert not [s["id"] for s in beaten if s["params"]["method"] != "8x mean"], (c["class"], beaten)
+        low = [s for s in c["settings"] if s["params"]["method"] == "8x mean" and s["params"]["samples"] == 96][0]
+        if c["class"] == "sky":
+            assert low["same_as_chosen"]
+        else:
+            assert low["error"]["value"] < prod[0]["error"]["value"] / FRONT_ERROR_TOL, (c["class"], low, prod[0])
+
+
+def test_class_rule_and_method_constants():
+    """The rule on three built environments (a sun disk, lamps all round, a smooth sky) and the
+    bright part's figures against their definitions; a method's constants are restored after it,
+    also when its block raises."""
+    from bake.analysis.report import specular_classes as C
+    from bake.envmap import EnvMap
+    from bake.products import specular as S
+
+    n = C.CLASS_CUBE
+    d = S.texel_directions("cube", n, n, np.arange(6 * n * n)).astype(np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    sky = 1.0 + 0.5 * np.clip(d[:, 1], 0, 1)
+    sun = sky.copy()
+    sun[np.argmax(d @ np.array([0.0, 0.6, 0.8]))] = 1e5  # one texel: 1e5 x omega against ~4 pi x 1.2
+    lamps = sky.copy()
+    at = np.random.default_rng(1).choice(d.shape[0], 200, replace=False)
+    lamps[at] = 500.0
+    got = {}
+    for name, lum in (("sky", sky), ("sun", sun), ("interior", lamps)):
+        env = EnvMap("cube", np.repeat(lum[:, None], 3, axis=1).reshape(6, n, n, 3).astype(np.float32))
+        got[name] = C.classify(env)
+        # the figures from their definitions (float64; grey texels: luminance = radiance)
+        w = lum * env.solid_angles().reshape(-1)
+        b = lum > S.LIGHT_KAPPA * w.sum() / env.solid_angles().sum()
+        assert got[name][1]["count"] == b.sum()
+        assert got[name][1]["share"] == pytest.approx(w[b].sum() / w.sum(), rel=1e-9)
+        if b.any():
+            r = np.linalg.norm((d[b] * w[b, None]).sum(0)) / w[b].sum()
+            assert got[name][1]["concentration"] == pytest.approx(r, rel=1e-5)  # float32 texel directions
+    assert {k: v[0] for k, v in got.items()} == {"sky": "sky", "sun": "sun", "interior": "interior"}
+    old = (S.LIGHTS_CAP, S.LIGHT_CUT_EPS, S.LIGHT_KAPPA)
+    with pytest.raises(RuntimeError):
+        with C.method("cap 64"):
+            assert S.LIGHTS_CAP == 64
+            raise RuntimeError
+    with C.method("8x mean") as kw:
+        assert S.LIGHT_KAPPA == 8.0 and kw == {}
+    with C.method("plain IS") as kw:
+        assert kw == {"lod_bias": -100.0, "lights": False}
+    assert (S.LIGHTS_CAP, S.LIGHT_CUT_EPS, S.LIGHT_KAPPA) == old

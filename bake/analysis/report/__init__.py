@@ -12,6 +12,8 @@ setting's error against an exact (or a much more accurate) reference and its tim
   area lights the approximations of bake.analysis.arealights, when that module is present
   bc6h        per BC6H encoder profile: encode time and error per level          (report/bc6h.py)
   split_sum   the preview's error: plain / sun extracted / fitted lookup / both   (report/split_sum.py)
+  specular_classes  specular error against time per panorama class (sky, sun, interior), each
+              method tried for the bright texels               (report/specular_classes.py)
 
 `run()` computes everything first and writes nothing until it has all of it (no partial output);
 `write()` then writes report.json (every number), report.md and the PNG figures. Numbers other
@@ -139,7 +141,7 @@ def presets(products):
 
 
 # the report's sections besides the products' sweeps (each product's is its registry name)
-SECTIONS = ("area_lights", "bc6h", "preview", "split_sum")
+SECTIONS = ("area_lights", "bc6h", "preview", "split_sum", "specular_classes")
 
 
 def section_names():
@@ -193,6 +195,12 @@ def run(envs, size="small", labels=None, progress=None, draw=True, only=None):
         figures["preview.png"] = preview_png
     say("beyond the split sum")
     split = _split_sum(envs, labels, size) if wanted("split_sum") else skipped
+    classes = skipped
+    if wanted("specular_classes"):
+        from bake.analysis.report import specular_classes
+
+        classes, figs = specular_classes.measure(envs, labels, size, draw, say)
+        figures.update(figs)
     if not draw:
         for rec in products:
             rec["figures"] = []
@@ -206,6 +214,7 @@ def run(envs, size="small", labels=None, progress=None, draw=True, only=None):
         "bc6h": bc6h,
         "preview": preview,
         "split_sum": split,
+        "specular_classes": classes,
     }
     return report, figures
 

@@ -117,6 +117,10 @@ def render(report):
     from bake.analysis.report import split_sum as split_section
 
     out += split_section.markdown(report.get("split_sum", {"available": False, "reason": "not in this report"}))
+    out += ["## Specular: error against time per class (sky, sun, interior)", ""]
+    from bake.analysis.report import specular_classes
+
+    out += specular_classes.markdown(report.get("specular_classes", {"available": False, "reason": "not in this report"}))
     out += ["## Preview", ""]
     pv = report["preview"]
     out += [f"![preview]({pv['figure']})" if pv.get("figure") else f"No preview: {pv.get('reason')}.", ""]
@@ -218,6 +222,10 @@ def docs_page(report):
         from bake.analysis.report import bc6h as bc6h_section
 
         out += ["", "## BC6H", ""] + bc6h_section.markdown(report["bc6h"])
+    if report.get("specular_classes", {}).get("available"):
+        from bake.analysis.report import specular_classes
+
+        out += ["", "## Error against time per class", ""] + specular_classes.markdown(report["specular_classes"])
     out += ["", "Regenerate this page from a full run's JSON:", "",
             "```sh",
             "bake report --size full out/report",

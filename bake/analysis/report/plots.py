@@ -29,14 +29,23 @@ def _family(s):
     return s.get("family") or s["product"]
 
 
-def error_vs_time(record, title):
+def error_vs_time(record, title, xlabel="seconds (best of N)", lines=None, chosen=None):
+    """`lines`: a params key; each family's points joined in its order. `chosen`: a family drawn
+    bold (thick line, star markers) and named so in the legend."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 5))
     pts = [s for s in record["settings"] if s["error"]["value"] > 0 and s["seconds"] > 0]
     fams = sorted({_family(s) for s in pts})
     for f in fams:
         sub = [s for s in pts if _family(s) == f]
-        ax.scatter([s["seconds"] for s in sub], [s["error"]["value"] for s in sub], label=f, s=28)
+        if lines:
+            sub = sorted(sub, key=lambda s: s["params"][lines])
+        big = f == chosen
+        sc = ax.scatter([s["seconds"] for s in sub], [s["error"]["value"] for s in sub], s=90 if big else 28,
+                        marker="*" if big else "o", zorder=3 if big else 2, label=f + (" (chosen)" if big else ""))
+        if lines:
+            ax.plot([s["seconds"] for s in sub], [s["error"]["value"] for s in sub], color=sc.get_facecolor()[0],
+                    lw=2.4 if big else 0.8, alpha=0.9 if big else 0.6)
     front = sorted((s for s in pts if s.get("pareto")), key=lambda s: s["seconds"])
     if front:
         ax.step([s["seconds"] for s in front], [s["error"]["value"] for s in front], where="post", color="k",
@@ -53,7 +62,7 @@ def error_vs_time(record, title):
                         fontsize=9, weight="bold")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("seconds (best of N)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(record["error_metric"][:60] + ("..." if len(record["error_metric"]) > 60 else ""), fontsize=8)
     ax.set_title(title, fontsize=10)
     ax.grid(True, which="both", alpha=0.3)

@@ -19,8 +19,29 @@ log = logging.getLogger("bake.ingest")
 NONFINITE_POLICIES = ("error", "zero", "neighbour")
 
 
+# Values per block of the clean-input test: a block's min and max stay in the core's cache.
+CHECK_BLOCK = 1 << 16
+
+
+def all_clean(pixels):
+    """True when every value is finite and >= 0 (-0.0 included), from one min/max pass per block:
+    NaN propagates through min and max, +inf fails `max < inf`, -inf and negatives `min >= 0`.
+    No mask is allocated: ~6 ms for a 2048x1024 RGB float32 map, against ~150 ms for the masks
+    of the per-pixel test, which only a map that fails this one pays for."""
+    flat = np.asarray(pixels).reshape(-1)
+    if flat.dtype.kind != "f":
+        return bool(flat.size == 0 or flat.min() >= 0)
+    for s in range(0, flat.size, CHECK_BLOCK):
+        block = flat[s : s + CHECK_BLOCK]
+        if not (block.min() >= 0 and block.max() < np.inf):
+            return False
+    return True
+
+
 def apply_policy(pixels, policy, where):
     """Apply the non-finite/negative pixel policy; return (pixels, number of pixels changed)."""
+    if all_clean(pixels):
+        return pixels, 0
     bad = ~np.isfinite(pixels).all(axis=2) | (pixels < 0).any(axis=2)
     count = int(bad.sum())
     if count == 0:

@@ -18,7 +18,7 @@ from bake.envmap import EnvMap
 from bake.errors import BakeError
 from bake import layouts
 from bake.layouts import cube
-from bake.writers.image import fit_pixels, pixel_type, write_image
+from bake.writers.image import FLOAT_EXTS, file_pixels, fit_pixels, image_format, pixel_type, write_image
 
 TARGETS = layouts.forms()  # --to values: every layout, the cube's packings, faces
 
@@ -31,6 +31,11 @@ def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, ove
     # One check of every texel, before any file: a set ({face}) never stops half written.
     data = fit_pixels(path, env.data, dtype=dtype, overrange=overrange)
     opts = {"dtype": dtype, "exposure": exposure}
+    if Path(path).suffix.lower() in FLOAT_EXTS:
+        # the file's pixel type before packing (a half cross is half the bytes of a float one),
+        # and not checked again by write_image
+        data = file_pixels(data, image_format(path, dtype)[1])
+        opts["checked"] = True
     attrs = {"bake:layout": env.layout}
     if env.layout == "cube":
         packing = packing or ("faces" if "{face}" in path else "hcross")

@@ -90,8 +90,11 @@ def read_image(path, colorspace=None, working="lin_rec709"):
                                    "(expected a non-empty image)")
         budget.check(spec.width * spec.height * max(3, min(spec.nchannels, 4)) * budget.PER_IMAGE_SAMPLE, path,
                      f"reading a {spec.width}x{spec.height} image")
+        # the channels kept, and no more: RGB of RGBA (no strided copy to drop alpha), the grey
+        # channel of grey + alpha
+        keep = 3 if spec.nchannels >= 3 else 1
         try:
-            pixels = inp.read_image(0, 0, 0, min(spec.nchannels, 4), "float")
+            pixels = inp.read_image(0, 0, 0, keep, "float")
             err = _geterror(inp)
         except (UnicodeDecodeError, RuntimeError, ValueError) as exc:
             pixels, err = None, str(exc)
@@ -104,11 +107,9 @@ def read_image(path, colorspace=None, working="lin_rec709"):
     finally:
         inp.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, -1)
-    channels = pixels.shape[2]
-    if channels == 1 or channels == 2:
-        pixels = np.repeat(pixels[:, :, :1], 3, axis=2)  # grey (and alpha): replicate grey
-    else:
-        pixels = pixels[:, :, :3]  # RGB; an alpha channel is not radiance
+    channels = min(spec.nchannels, 4)
+    if keep == 1:
+        pixels = np.repeat(pixels, 3, axis=2)  # grey (and alpha): replicate grey; alpha is not radiance
     if colorspace:
         source = colorspace
         how = "given with --colorspace"

@@ -100,3 +100,47 @@ def test_the_stamp_key_changes_with_the_machine_and_the_builds(monkeypatch):
     assert W._stamp_key(todo[:-1], skipped) != k
     monkeypatch.setattr(W, "_machine", lambda: "other-arch avx9")
     assert W._stamp_key(todo, skipped) != k
+
+
+def test_the_scene_products_are_built_on_the_generated_scene_not_skipped(monkeypatch):
+    """Every scene product of the registry (planner.scene_products) is in the build list: its
+    defaults from every layout, each choice once, `scene` the placeholder the workers replace by
+    the generated file (so the stamp key never holds a temporary path), work counts at their
+    schema minimum."""
+    from bake import layouts
+    from bake.cli.commands import warmup as W
+    from bake.pipeline.planner import scene_products
+    from bake.products import _fields
+
+    todo, skipped = W.jobs()
+    scenes = scene_products()
+    assert scenes and not set(scenes) & set(skipped), skipped
+    for name, product in scenes.items():
+        mine = [(p, src) for n, p, src in todo if n == name]
+        assert all(p["scene"] == W.SCENE_FILE for p, _ in mine), name
+        assert {src for p, src in mine if p == mine[0][0]} == set(layouts.names()), name  # the defaults everywhere
+        assert len(mine) == len(layouts.names()) + len(W.variants(product)) - 1, name  # each choice once
+        for f, m in _fields(product.Settings):
+            if f.name in W.WORK_COUNTS and m["minimum"] is not None:
+                assert all(p[f.name] == m["minimum"] for p, _ in mine), (name, f.name)
+    key = W._stamp_key(todo, skipped)
+    assert W._stamp_key(*W.jobs()) == key  # no temporary path, no time in it
+    monkeypatch.setattr(W, "SCENE_DENSITY", W.SCENE_DENSITY * 2)
+    assert W._stamp_key(todo, skipped) != key  # another scene: warmed again
+
+
+def test_each_scene_product_builds_on_the_warmup_scene(tmp_path, monkeypatch):
+    """The scene products' default builds, as a warmup worker runs them, on the scene written by
+    write_scene: each succeeds (an error would leave its kernels to its first run)."""
+    from bake.cli.commands import warmup as W
+    from bake.pipeline.planner import scene_products
+
+    monkeypatch.setenv("BAKE_THREADS", "1")
+    path = W.write_scene(tmp_path)
+    assert path.endswith(".glb") and os.path.getsize(path) > 0
+    monkeypatch.setattr(W, "_scene_path", path)
+    todo, _ = W.jobs()
+    for name in scene_products():
+        i, job = next((i, j) for i, j in enumerate(todo) if j[0] == name and j[2] == W.SCENE_LAYOUT)
+        _, seconds, err, _ = W._build((i, job))
+        assert err is None, (name, err)

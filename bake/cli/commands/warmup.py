@@ -7,12 +7,22 @@ warmup runs every product of the registry (bake.products.registry) on a small pr
 environment in every layout (bake.layouts.names()), once with its defaults (the draft quality
 preset, sizes cut to SIZE) and once more for each value of each of its settings that has choices
 (one at a time), and array settings take every value their schema names. Nothing is listed by
-hand: a new product, layout or choice is warmed up without editing this file. A product that
-cannot be built from settings alone (one that reads a scene or other files) is reported as
-skipped; its kernels compile on its first run.
+hand: a new product, layout or choice is warmed up without editing this file.
+
+The scene products (bake.pipeline.planner.scene_products: lightmap, probes, reflection_probes,
+whatever declares `scene_product`) read a glTF scene: they are built on a tiny procedural one
+(SCENE: bake.scene.generate's open_box at SCENE_DENSITY texels per metre, written once into a
+temporary folder), with their defaults in every layout and each choice once from the lat-long
+source: what a scene product does with its environment's layout is read it once (resampled to a
+lat-long or a cube, the kernels the layouts' builds compile), and its choices act on the scene's
+rays and the captures after that. Their sizes are cut to SIZE like any product's (`atlas_size`
+32 holds the tiny scene's charts), their work counts (WORK_COUNTS: `samples`, `rays`, ...) to
+the schema minimum: kernels depend on neither. A product that still cannot be built from settings alone is
+reported as skipped; its kernels compile on its first run.
 
 A complete warmup leaves a stamp (`bake-warmup.json` in the cache: a key over the code of the
-products, resampling and ingest (bake.codeversion), warp's version, the CPU's architecture and
+products (the scene products' bake.scene modules with them), resampling, ingest and the scene
+generator (bake.codeversion), the scene it builds on, warp's version, the CPU's architecture and
 feature flags and the build list, and the module folders the builds loaded); a later warmup with
 the same key whose modules are all still there has nothing to do (--force runs it anyway).
 
@@ -33,12 +43,19 @@ import json
 import os
 import re
 import sys
+import tempfile
 import time
 
 import click
 
 SIZE = 32  # the largest output size a warmup build uses: kernels do not depend on sizes
 SOURCE_SIZE = 32  # the procedural source, before it is resampled into each layout
+SCENE = "open_box"  # the scene products' scene (bake.scene.generate.SCENES): a 1 m box open at the top
+SCENE_DENSITY = 8.0  # its texels per metre: the lightmapped floor is 8 x 8 texels
+SCENE_FILE = "<warmup scene>"  # the `scene` setting of the builds (and the stamp); the file's path in a worker
+SCENE_LAYOUT = "latlong"  # the source of a scene product's choice builds (the procedural sky's own)
+# integer settings of a scene product taken at their schema minimum: how much work, not which kernels
+WORK_COUNTS = ("samples", "rays", "supersample", "region_cells")
 
 
 def _array_values(meta):
@@ -53,6 +70,12 @@ def _array_values(meta):
     return None
 
 
+def _scene_product(product):
+    from bake.pipeline.planner import scene_products
+
+    return product.name in scene_products()
+
+
 def variants(product):
     """The settings of every warmup build of `product`: the defaults, then one choice changed at a
     time. -> list of dicts, or a string saying why the product cannot be warmed up."""
@@ -61,7 +84,12 @@ def variants(product):
 
     base = product.defaults()
     choices = []
+    scene = _scene_product(product)
+    if scene:
+        base["scene"] = SCENE_FILE
     for f, m in _fields(product.Settings):
+        if scene and m["type"] == "integer" and f.name in WORK_COUNTS and m["minimum"] is not None:
+            base[f.name] = m["minimum"]
         if m["choices"] is not None:
             choices += [(f.name, c) for c in m["choices"] if c != base.get(f.name)]
             base.setdefault(f.name, m["choices"][0])
@@ -95,7 +123,10 @@ def jobs():
             skipped[name] = got
             continue
         sources = layouts.names() if product.reads_source else [None]
-        found += [(name, p, src) for src in sources for p in got]
+        if _scene_product(product) and product.reads_source:  # the defaults in every layout, each choice once
+            found += [(name, got[0], src) for src in sources] + [(name, p, SCENE_LAYOUT) for p in got[1:]]
+        else:
+            found += [(name, p, src) for src in sources for p in got]
     # round-robin over the sources: neighbours in the list (run at the same time) differ in layout
     by_src = {}
     for j in found:
@@ -117,14 +148,31 @@ def _source(layout):
     return _envs[layout]
 
 
+def write_scene(folder):
+    """The scene products' scene, SCENE at SCENE_DENSITY, as <folder>/warmup-scene.glb."""
+    from pathlib import Path
+
+    from bake.scene import generate
+
+    path = Path(folder) / "warmup-scene.glb"
+    generate.SCENES[SCENE](density=SCENE_DENSITY).write(path)
+    return str(path)
+
+
+_scene_path = None
+
+
 def _build(job):
     """Run one build in a worker process: -> (job index, seconds, error text or None)."""
     i, (name, p, src) = job
     from bake.products import get
 
     t0 = time.perf_counter()
+    p = dict(p)
+    if p.get("scene") == SCENE_FILE:
+        p["scene"] = _scene_path
     try:
-        get(name).build(dict(p), _source(src) if src else None)
+        get(name).build(p, _source(src) if src else None)
         err = None
     except Exception as exc:  # noqa: BLE001 - reported per build; the others still warm up
         err = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
@@ -134,7 +182,9 @@ def _build(job):
     return i, time.perf_counter() - t0, err, loaded
 
 
-def _init_process():
+def _init_process(scene=None):
+    global _scene_path
+    _scene_path = scene
     os.environ["BAKE_THREADS"] = "1"  # parallel over processes; each build's launches on one thread
     from bake import runtime
 
@@ -171,8 +221,9 @@ def _stamp_key(todo, skipped):
 
     from bake.codeversion import code_version
 
-    doc = {"code": code_version(("bake.products", "bake.resample", "bake.ingest")), "machine": _machine(),
-           "builds": [[n, p, s] for n, p, s in todo], "skipped": skipped}
+    doc = {"code": code_version(("bake.products", "bake.resample", "bake.ingest", "bake.scene.generate")),
+           "machine": _machine(), "builds": [[n, p, s] for n, p, s in todo], "skipped": skipped,
+           "scene": [SCENE, SCENE_DENSITY]}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -209,7 +260,10 @@ def run(processes=None, log=None, force=False):
     t0 = time.perf_counter()
     failed, loaded = [], set()
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter each: no threads forked mid-state
-    with ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_init_process) as pool:
+    with tempfile.TemporaryDirectory(prefix="bake-warmup-") as tmp, \
+            ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_init_process,
+                                initargs=(write_scene(tmp) if any(p.get("scene") == SCENE_FILE for _, p, _ in todo)
+                                          else None,)) as pool:
         for done, (i, seconds, err, mods) in enumerate(pool.map(_build, enumerate(todo)), 1):
             loaded.update(mods)
             name, p, src = todo[i]

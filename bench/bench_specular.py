@@ -5,6 +5,7 @@ exact convolution, plain (unfiltered) importance sampling at equal error, and th
     python bench/bench_specular.py [--size 256] [--error-size 64] [--error-scale 2]
                                    [--panorama NAME ...] [--reps 3] [--process-reps 5]
                                    [--ref-cache DIR] [--no-plain] [--no-process]
+                                   [--class-panoramas NAME ...] [--only-classes]
 
 Time: the full chain at --size from the panorama resampled to a --size cube (kernel seconds as
 `prefilter` reports them, the kernels' CPU seconds over all threads -- half of it is the kernel
@@ -28,6 +29,17 @@ light read through the light cut (the default), each with its kernel CPU seconds
 building the lights' tree and every level's cut (numpy, one thread, outside the kernel time) and
 the chain's own error estimate per level (no reference: the 256 exact convolution is too slow for
 a bench; docs/specular.md has the measured figures).
+
+Per class (--class-panoramas, default one panorama per class of docs/specular.md "Error against
+time per class": venice_sunset_1k (sky; procedural:sky when absent), quarry_01_1k (sun),
+empty_warehouse_01_1k (interior); each one's class by the report's rule, bake.analysis.report.
+specular_classes.classify): the production --size chain with the chosen method (the light cut,
+the preset's bound as a guard: quality="production" as bake runs it) against today's method
+before issue 15 (the cap of 64 lights, no bound: S.LIGHTS_CAP = 64, S.QUALITY_BOUND = {}), in
+one run, the two alternated within each repeat so they see the same load: kernel wall and CPU
+seconds (best of --reps) and the error per level of an --error-size chain against the exact
+reference (mean and worst level), with the ratios chosen / before. Both run in today's code, so
+both carry the error estimate's passes (0.31 -> 0.52-0.66 CPU-s of the 256 chain of before).
 
 Process: `bake specular IN out.exr --size N` as a subprocess (the installed entry point of
 this interpreter), one warm-up then best of --process-reps, with the stages the command itself
@@ -193,6 +205,69 @@ def bench_lights(name, args):
         print(f"{label:>24} {k:9.3f} {c:8.3f} {w:7.3f} {cut_s:6.3f} {len(ldir):6d}  {est}", flush=True)
 
 
+def bench_classes(args):
+    import contextlib
+
+    from bake.analysis.report import specular_classes as C
+
+    @contextlib.contextmanager
+    def before():
+        old = (S.LIGHTS_CAP, S.QUALITY_BOUND)
+        S.LIGHTS_CAP, S.QUALITY_BOUND = 64, {}
+        try:
+            yield
+        finally:
+            S.LIGHTS_CAP, S.QUALITY_BOUND = old
+
+    methods = (("cut (chosen)", contextlib.nullcontext), ("cap 64 (before)", before))
+    print(f"\nper class: production {args.size} chain, the chosen light cut against the cap of 64 of before; "
+          f"kernel seconds best of {args.reps} (the two alternated), error of the {args.error_size} chain from a "
+          f"{args.error_scale * args.error_size} source vs the exact reference, per level 1.. (%)")
+    print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{'method':>16} {'kernel s':>9} {'cpu s':>7} {'mean %':>7} {'worst %':>7} "
+          f"{'lights':>6}  samples per level 1..; error per level 1.. (%)")
+    for name in args.class_panoramas:
+        if name.startswith("procedural:"):
+            from bake.ingest import load as load_spec
+
+            env = load_spec(name)
+        elif os.path.exists(os.path.join(DATA, name)):
+            env = load(name)
+        else:
+            print(f"{name}: not in {DATA}, skipped")
+            continue
+        cls, b = C.classify(env)
+        big = resample(env, "cube", args.size)
+        small = resample(env, "cube", args.error_scale * args.error_size)
+        ref, secs = reference(name.replace(":", "_"), small, args.error_size, args.error_scale, args.ref_cache)
+        best = {}
+        for _ in range(args.reps):
+            for label, ctx in methods:
+                with ctx():
+                    t = time.perf_counter()
+                    ch = S.prefilter(big, args.size, quality="production")
+                    wall = time.perf_counter() - t
+                k, c = ch.seconds["kernel"], ch.seconds["kernel_cpu"]
+                if label not in best or k < best[label]["kernel"]:
+                    best[label] = {"kernel": k, "cpu": c, "wall": wall, "samples": ch.samples[1:]}
+        for label, ctx in methods:
+            with ctx():
+                best[label]["err"] = errors(small, args.error_size, ref, quality="production")
+                best[label]["lights"] = len(S.split_lights(big, max_lights=S.LIGHTS_CAP)[1])
+        print(f"{cls}: {name} (bright texels of a {C.CLASS_CUBE} cube: {b['count']}, power share {b['share']:.2f}, "
+              f"concentration R {b['concentration']:.2f})")
+        for label, _ in methods:
+            r = best[label]
+            print(f"{label:>16} {r['kernel']:9.3f} {r['cpu']:7.3f} {100 * np.mean(r['err']):7.3f} "
+                  f"{100 * max(r['err']):7.3f} {r['lights']:6d}  {' '.join(map(str, r['samples']))}; "
+                  f"{' '.join(f'{100 * x:.3f}' for x in r['err'])}", flush=True)
+        a, z = best["cut (chosen)"], best["cap 64 (before)"]
+        print(f"{'chosen / before':>16} {a['kernel'] / z['kernel']:8.2f}x {a['cpu'] / z['cpu']:6.2f}x "
+              f"{np.mean(a['err']) / np.mean(z['err']):6.2f}x {max(a['err']) / max(z['err']):6.2f}x"
+              f"  (reference {'computed in %.1f s' % secs if secs else 'from the cache'})", flush=True)
+    print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=256)
@@ -206,8 +281,20 @@ def main():
     ap.add_argument("--no-process", action="store_true", help="skip the whole-process timing")
     ap.add_argument("--lights-panorama", default="empty_warehouse_01_1k.hdr",
                     help="the bright-texel section's panorama (many lamps); '' skips it")
+    ap.add_argument("--class-panoramas", nargs="*",
+                    default=["venice_sunset_1k.hdr", "quarry_01_1k.hdr", "empty_warehouse_01_1k.hdr"],
+                    help="one panorama per class (sky, sun, interior) for the per-class section; none skips it; "
+                         "procedural:... specs are read as such")
+    ap.add_argument("--only-classes", action="store_true", help="run the per-class section alone")
     args = ap.parse_args()
+    if not os.path.exists(os.path.join(DATA, "venice_sunset_1k.hdr")) and "venice_sunset_1k.hdr" in args.class_panoramas:
+        args.class_panoramas[args.class_panoramas.index("venice_sunset_1k.hdr")] = "procedural:sky:sun=0"
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
+    if args.class_panoramas:
+        bench_classes(args)
+    if args.only_classes:
+        print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        return
     present = [p for p in args.panorama if os.path.exists(os.path.join(DATA, p))]
     for name in present:
         bench_panorama(name, args)

@@ -153,9 +153,11 @@ RULE = (f"texels above {S.LIGHT_KAPPA:g}x the mean luminance of a {CLASS_CUBE} c
 
 def environments(envs, labels, size):
     """[(class, label, env, bright figures, where it came from)] -- one per class -- and every
-    environment's classification [(label, class, figures)]. The --env inputs first (the first of
-    each class), then at full size the bench's panoramas in ../shared/data, then the procedural
-    ones; each is classified by the rule, so a procedural one that lands elsewhere says so."""
+    environment's classification [{env, class, origin, figures}]. Real panoramas before
+    procedural ones: the --env files first (the first of each class), then at full size the
+    bench's panoramas in ../shared/data, then procedural --env inputs, then the built-in
+    procedural ones for a class still empty; each is classified by the rule, so one that lands
+    in another class than its name says is shown where it lands."""
     from bake.ingest import load
 
     seen, table = {}, []
@@ -166,13 +168,19 @@ def environments(envs, labels, size):
         if cls not in seen:
             seen[cls] = (cls, label, env, b, origin)
 
-    for env, label in zip(envs, labels):
-        offer(label, env, "--env")
+    given = list(zip(envs, labels))
+    procedural = lambda label: str(label).startswith("procedural:")  # noqa: E731
+    for env, label in given:
+        if not procedural(label):
+            offer(label, env, "--env")
     if size == "full" and os.path.isdir(DATA):
         for name in PANORAMAS:
             p = os.path.join(DATA, name)
             if os.path.exists(p):
                 offer(name, load(p), "../shared/data")
+    for env, label in given:
+        if procedural(label):
+            offer(label, env, "--env")
     for cls in CLASSES:
         if cls not in seen:
             spec = PROCEDURAL[cls]
@@ -277,6 +285,8 @@ def markdown(sec):
     from bake.analysis.report.markdown import _fmt
 
     out = [f"- error: {sec['error_metric']}", f"- time: {sec['time']}", f"- class rule: {sec['rule']}",
+           "- points: explicit sample counts S (per level S * 2^(8 r - 2)), without the production preset's bound "
+           "(its re-runs of a level estimated over 1 %: bench/bench_specular.py's per-class section runs the preset)",
            f"- methods: " + "; ".join(f"**{k}**{' (chosen)' if k == sec['chosen'] else ''}: {v}"
                                      for k, v in sec["methods"].items()), "",
            "| environment | origin | bright texels | power share | concentration R | class |",

@@ -158,7 +158,12 @@ def _environment(ctx):
             os.environ[var] = str(value)
 
 
+_warm_span = {}  # wall-clock times (time.time()) of this worker's warm-up: start, end
+
+
 def _warm():
+    _warm_span.setdefault("start", time.time())
+    _warm_span.setdefault("pid", os.getpid())  # a forkserver's: its workers inherit the warm-up
     from bake import products, runtime
     from bake.pipeline import graph, scheduler  # noqa: F401
     from bake.pipeline.keys import code_version
@@ -168,6 +173,16 @@ def _warm():
     for kind in (*products.registry(), "source", "write", "target"):
         code_version(kind)
     runtime.warp()
+    _warm_span.setdefault("end", time.time())
+
+
+def worker_timeline():
+    """When this worker process started (psutil: to about 1 s, the kernel's boot time is whole
+    seconds) and warmed up (wall-clock seconds), and whether it inherited the warm-up (forked)."""
+    import psutil
+
+    span = dict(_warm_span)
+    return {"created": psutil.Process().create_time(), **span, "forked": span.pop("pid", None) not in (None, os.getpid())}
 
 
 def dask_setup(worker):
@@ -351,9 +366,13 @@ class Cluster:
 
     def __init__(self, scheduler=None, workers=None):
         option = "--scheduler" if scheduler else "--cluster"
+        t0 = time.time()
+        self.forked = forked = not scheduler and _start_forkserver()  # before Dask's import here: the two overlap
         distributed = _dask(option)
         import dask
 
+        self.started = t0  # the phases (`timeline`) are seconds from here
+        self.timeline = {"dask imported": round(time.time() - t0, 3)}
         self.tmp = tempfile.mkdtemp(prefix="bake-dask-")
         self.cluster = self.client = self._failure = self._starting = None
         self._config = dask.config.set({
@@ -363,6 +382,7 @@ class Cluster:
             # MALLOC_TRIM_THRESHOLD_ (which gives freed memory back at once, so every large numpy
             # array is faulted in again) and single-thread BLAS settings
             "distributed.nanny.pre-spawn-environ": {},
+            **({"distributed.worker.multiprocessing-method": "forkserver"} if forked and _own_preload() else {}),
         })
         self._config.__enter__()
         try:
@@ -400,8 +420,13 @@ class Cluster:
                 preload=[__name__], env={"BAKE_THREADS": str(self.threads)})
             self.client = distributed.Client(self.cluster, set_as_default=False)
             self.address = self.cluster.scheduler_address
+            self.mark("cluster up")
         except Exception as exc:  # noqa: BLE001 - reported by ready()
             self._failure = exc
+
+    def mark(self, phase):
+        """Record `phase` as reached now (seconds since the cluster was asked for)."""
+        self.timeline.setdefault(phase, round(time.time() - self.started, 3))
 
     def ready(self):
         """The client, once the cluster is up (a LocalCluster that failed to start is an error)."""
@@ -429,6 +454,7 @@ class Cluster:
         return client
 
     def close(self):
+        t0 = time.time()
         if self._starting is not None:
             self._starting.join()
             self._starting = None
@@ -446,6 +472,10 @@ class Cluster:
             with contextlib.suppress(Exception):
                 self.cluster.close(timeout=10)
         self.client = self.cluster = None
+        if self.forked:  # the forkserver's socket folder (pymp-*): bake exits without the atexit hook removing it
+            from multiprocessing import util
+
+            shutil.rmtree(util.get_temp_dir(), ignore_errors=True)
         with contextlib.suppress(Exception):
             self._config.__exit__(None, None, None)
         for _ in range(20):  # a worker still ending may write its last lock file while the folder goes
@@ -453,11 +483,48 @@ class Cluster:
             if not os.path.exists(self.tmp):
                 break
             time.sleep(0.1)
+        self.timeline["close seconds"] = round(time.time() - t0, 3)
 
     def describe(self):
         mem = "no memory resource declared" if not self.memory else f"memory resource up to {_human(self.memory)}"
         where = f"a Dask scheduler at {self.address}" if self.kind == "scheduler" else "a Dask LocalCluster"
         return f"{where}: {self.workers} worker process(es), {mem}, {self.allowed_failures} allowed failure(s) per task"
+
+
+FORKSERVER_PRELOAD = ["bake.pipeline.dask_forkserver"]  # imports Dask's worker, bake and warp; computes the code versions
+
+
+def _start_forkserver():
+    """Start the forkserver a LocalCluster's workers are forked from, importing Dask, bake and warp
+    once (FORKSERVER_PRELOAD) while the client imports Dask and reads the items; -> whether it runs.
+    Without it (no forkserver on this platform, Dask not installed) the workers are spawned and
+    import everything themselves, as `dask worker` processes do."""
+    import importlib.util
+    import multiprocessing
+
+    if os.environ.get("BAKE_DASK_FORKSERVER", "1") == "0":  # spawned workers asked for (bench/bench_dask.py compares)
+        return False
+    if "forkserver" not in multiprocessing.get_all_start_methods() or importlib.util.find_spec("distributed") is None:
+        return False
+    from multiprocessing import forkserver
+
+    try:
+        multiprocessing.get_context("forkserver").set_forkserver_preload(FORKSERVER_PRELOAD)
+        forkserver.ensure_running()
+    except Exception:  # noqa: BLE001 - spawned workers instead
+        return False
+    return True
+
+
+def _own_preload():
+    """Dask sets its own forkserver preload (every package it knows of) the first time it forks,
+    unless told it is set: ours is. False (spawned workers) when this Dask has no such flag."""
+    import distributed.utils as du
+
+    if not hasattr(du, "_forkserver_preload_set"):
+        return False
+    du._forkserver_preload_set = True
+    return True
 
 
 def _allowed_failures(dask_scheduler):
@@ -511,8 +578,10 @@ def run_batch(cluster, items, cache_dir=None, keep_going=False, record=None):
         for it in its:
             for n in it.nodes.values():
                 ctx["code"].setdefault(n.kind, code_version(n.kind))
+        cluster.mark("planned")
 
         client = cluster.ready()
+        cluster.mark("ready")
         seen = client.run(_probe_check, str(probe))
         blind = sorted(w for w, ok in seen.items() if not ok)
         if blind:
@@ -548,6 +617,8 @@ def run_batch(cluster, items, cache_dir=None, keep_going=False, record=None):
                          if i in it.todo and _task_key(it.nodes[i]) in futures] if src is None else []
                 futures[key] = client.submit(node_task, c, it.cfg, it.nodes, name, src, *after, key=key, retries=0,
                                              resources=_resources(cluster, it.cfg, it.nodes, n))
+        cluster.mark("submitted")
+        cluster.timeline["tasks"] = len(futures) + len(sources)
         sources.clear()  # their tasks are held by the tasks that read them: an environment is released after its last
         for it in its:
             if not it.pending:  # everything cached
@@ -555,6 +626,7 @@ def run_batch(cluster, items, cache_dir=None, keep_going=False, record=None):
 
         distributed = _dask("--cluster")
         stop = False
+        work = [0.0]  # seconds the workers spent in bake's code (tasks' own timings)
         with client.as_current():  # as_completed asks for the current client (none is set as default)
             done = distributed.as_completed(list(futures.values()))
         for fut in done:
@@ -570,6 +642,8 @@ def run_batch(cluster, items, cache_dir=None, keep_going=False, record=None):
                         stop = stop or not keep_going
             else:
                 r = fut.result()
+                cluster.mark("first task done")
+                work[0] += r["seconds"] + (r["source"]["seconds"] if r["source"] is not None else 0.0)
                 _relog(r, waiting.get(key, []), cache)
                 for it in waiting.get(key, []):
                     name = names[(id(it), key)]
@@ -592,11 +666,42 @@ def run_batch(cluster, items, cache_dir=None, keep_going=False, record=None):
                 if not it.done:
                     it.done = True
                     record(_row(it.item, error=LOST, seconds=round(it.work_seconds, 3)))
+        cluster.mark("last task done")
+        cluster.timeline["task seconds"] = round(work[0], 3)
+        cluster.timeline["assembly seconds"] = round(_assembly_seconds(its), 3)
         futures.clear()
         del warming
+        _worker_timelines(cluster, client)
     finally:
         with contextlib.suppress(OSError):
             probe.unlink()
+
+
+def _assembly_seconds(its):
+    return sum(getattr(it, "assembly_seconds", 0.0) for it in its)
+
+
+def _worker_timelines(cluster, client):
+    """Each worker's process start and warm-up, in seconds from the cluster's request (the
+    report's `dask.timeline`; an existing cluster's workers may predate it: negative)."""
+    try:
+        import psutil
+
+        me = psutil.Process()
+        cluster.timeline["client cpu seconds"] = round(sum(me.cpu_times()[:2]), 3)
+        cpu = 0.0
+        for p in me.children(recursive=True):  # the forkserver, a LocalCluster's workers
+            with contextlib.suppress(psutil.Error):
+                cpu += sum(p.cpu_times()[:2])
+        cluster.timeline["other processes cpu seconds"] = round(cpu, 3)
+        seen = client.run(worker_timeline)
+    except Exception:  # noqa: BLE001 - figures only
+        return
+    for i, (_, w) in enumerate(sorted(seen.items())):
+        cluster.timeline[f"worker {i} forked warm"] = w.pop("forked")
+        for what, at in w.items():
+            cluster.timeline[f"worker {i} {'process started' if what == 'created' else 'warm ' + what}"] = \
+                round(at - cluster.started, 3)
 
 
 def _resources(cluster, cfg, nodes, n):
@@ -639,6 +744,7 @@ def _assemble(it, cache, record):
         record(_row(it.item, error=exc.line(), seconds=round(it.work_seconds, 3)))
         return
     res = it.res
+    it.assembly_seconds = time.perf_counter() - t0
     record(_row(it.item, ok=True, status="ok", output_dir=str(res.output_dir), manifest=str(res.manifest),
                 computed=len(res.computed), cached=len(res.cached), written=len(res.written),
                 seconds=round(it.work_seconds + time.perf_counter() - t0, 3)))

@@ -355,6 +355,28 @@ def test_local_cluster_leaves_the_home_and_temporary_folders_clean(work, local, 
     assert sorted(p.relative_to(home).as_posix() for p in home.rglob("*")) == []
     assert sorted(p.relative_to(tmpdir).as_posix() for p in tmpdir.rglob("*")) == []
     assert not [p for p in (tmp_path / "products").iterdir() if p.name.startswith("dask-probe-")]
+    # where the time went (report's dask.timeline): phases in order, and both workers forked from
+    # the forkserver that had warmed up (imported Dask, bake, warp), not warmed up themselves
+    tl = report(out)["dask"]["timeline"]
+    order = ["dask imported", "planned", "submitted", "first task done", "last task done"]
+    assert [tl[k] for k in order] == sorted(tl[k] for k in order), tl
+    assert tl["cluster up"] <= tl["submitted"] and tl["tasks"] == 17 and tl["task seconds"] > 0, tl
+    assert tl["worker 0 forked warm"] is True and tl["worker 1 forked warm"] is True, tl
+    assert tl["client cpu seconds"] > 0 and tl["other processes cpu seconds"] > 0, tl
+
+
+@pytest.mark.slow
+def test_local_cluster_of_spawned_workers_is_the_local_batch_too(work, local, tmp_path):
+    """BAKE_DASK_FORKSERVER=0: every worker spawned (importing Dask, bake and warp itself, as a
+    `dask worker` does); the same bytes, and each worker warmed up in its own process."""
+    pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    r = batch(work, out, "--cluster", "local:2", cache=str(tmp_path / "products"),
+              env={**work["env"], "BAKE_DASK_FORKSERVER": "0"})
+    assert r.returncode == 0, r.stderr
+    assert_same_as_local(local, out)
+    tl = report(out)["dask"]["timeline"]
+    assert tl["worker 0 forked warm"] is False and tl["worker 1 forked warm"] is False, tl
 
 
 def test_node_memory_follows_the_sizes():

@@ -341,7 +341,7 @@ def command(configs, envs, config, jobs, keep_going, out, report, force, schedul
            "seconds": round(time.perf_counter() - t0, 3)}
     if dask is not None:
         doc["dask"] = {"cluster": dask.kind, "address": dask.address, "workers": dask.workers,
-                       "allowed_failures": dask.allowed_failures}
+                       "allowed_failures": dask.allowed_failures, "timeline": dask.timeline}
     report.parent.mkdir(parents=True, exist_ok=True)
     write_text(report, json.dumps(doc, indent=1) + "\n")
     if not quiet:

@@ -225,7 +225,7 @@ def docs_page(report):
     if report.get("specular_classes", {}).get("available"):
         from bake.analysis.report import specular_classes
 
-        out += ["", "## Error against time per class", ""] + specular_classes.markdown(report["specular_classes"])
+        out += ["", "## Error against time per class", ""] + specular_classes.docs(report["specular_classes"])
     out += ["", "Regenerate this page from a full run's JSON:", "",
             "```sh",
             "bake report --size full out/report",

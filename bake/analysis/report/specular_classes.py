@@ -310,3 +310,28 @@ def markdown(sec):
                 "bit): its time differs by noise only.", ""]
         out += [f"![{rec['figure']}]({rec['figure']})", ""] if rec.get("figure") else []
     return out
+
+
+def docs(sec):
+    """docs/report.md's section: the rule, the classification and per class one table of methods
+    x samples (error % / CPU s; bold: on the Pareto front)."""
+    if not sec.get("available"):
+        return [f"Not in this report: {sec.get('reason')}.", ""]
+    out = [f"Error: {sec['error_metric']}. Time: {sec['time']}.", "", f"Classes: {sec['rule']}.", "",
+           "| environment | bright texels | power share | R | class |", "|---|---:|---:|---:|---|"]
+    out += [f"| {c['env']} | {c['count']} | {c['share']:.3f} | {c['concentration']:.3f} | {c['class']} |"
+            for c in sec["classified"]]
+    for rec in sec["classes"]:
+        ss = sorted({s["params"]["samples"] for s in rec["settings"]})
+        out += ["", f"**{rec['class']}: {rec['env']}** (mean error % / kernel CPU s; exact lights in the error / timed "
+                    "source: " + ", ".join(f"{k} {v[0]} / {v[1]}" for k, v in rec["lights"].items()) + ")", "",
+                "| method | " + " | ".join(f"S {n}" for n in ss) + " |", "|---|" + "---:|" * len(ss)]
+        for name in sec["methods"]:
+            row = {s["params"]["samples"]: s for s in rec["settings"] if s["params"]["method"] == name}
+            cells = []
+            for n in ss:
+                s = row.get(n)
+                b = "**" if s and s.get("pareto") else ""
+                cells.append(f"{b}{100 * s['error']['value']:.3g} / {s['seconds']:.2g}{b}" if s else "")
+            out.append(f"| {name}{' (chosen)' if name == sec['chosen'] else ''} | " + " | ".join(cells) + " |")
+    return out + [""]

@@ -40,8 +40,8 @@ def check_out_dir(out_dir):
               help="small: seconds (CI); full: the machine's quoted figures (minutes).")
 @click.option("--json-only", is_flag=True, help="Write report.json only (no Markdown, no figures).")
 @click.option("--only", "only", multiple=True, metavar="SECTION",
-              help="Measure only this section (repeatable): a product with a sweep (specular, irradiance, dfg, ltc, "
-                   "lightmap, probes, reflection_probes, ...) or area_lights, bc6h, preview, split_sum.")
+              help="Measure only this section (repeatable): a product with a sweep (its name: specular, lightmap, ...) "
+                   "or one of bake.analysis.report.SECTIONS; an unknown name is refused with the whole list.")
 @input_options
 def command(out_dir, envs, size, json_only, only, from_layout, nonfinite, colorspace, working_space):
     """Measure what accuracy costs in time: every product's settings, their error against an exact

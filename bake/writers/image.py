@@ -26,6 +26,17 @@ PREVIEW_EXTS = {".png": "uint8", ".jpg": "uint8", ".jpeg": "uint8"}
 
 
 PINNED_DATETIME = "1970:01:01 00:00:00"
+# OpenEXR compression of the .exr files bake writes, by pixel type: the lossless codec that is
+# both smaller and faster to write for bake's outputs (measured on resampled maps, CPU s of the
+# write, OpenEXR 3.5; table and command in docs/performance.md):
+#   half   PIZ   512 cube cross 5.39 MB / 0.23 s (ZIP 5.48 / 0.26); 2k lat-long 6.01 / 0.17 (6.19 /
+#                0.23); nine 1k panoramas 9.84 MB / 0.39 s (10.08 / 0.50); reads cost the same
+#   float  ZIP   512 cube cross 16.7 MB / 0.55 s (PIZ 17.8 / 1.06: wavelets do not pay on full
+#                float mantissas); 2k lat-long 23.6 / 0.48 (PIZ 20.1 / 0.95)
+# Faster codecs are larger (none 3.5x, rle 1.4x) or lossy (b44, pxr24 for float, dwaa, dwab);
+# HTJ2K (smaller still for half) needs OpenEXR >= 3.4 to read, which web engines' loaders are
+# not. three.js's and Babylon.js's EXR loaders read PIZ and ZIP.
+EXR_COMPRESSION = {"half": "piz", "float": "zip"}
 
 
 def srgb_encode(x):
@@ -84,8 +95,8 @@ def fit_pixels(path, pixels, *, dtype=None, srgb=True, bits=None, overrange="err
 
 def image_spec(width, height, channels, pixel_type, *, exr, attrs=None):
     """The one OpenImageIO ImageSpec of bake's image files: the date stamp pinned (OpenImageIO puts
-    the wall clock into DateTime otherwise, and the same inputs must give the same bytes), zip
-    compression for OpenEXR, then `attrs`. `pixel_type` is an OpenImageIO type name ("half",
+    the wall clock into DateTime otherwise, and the same inputs must give the same bytes),
+    EXR_COMPRESSION of its pixel type for OpenEXR, then `attrs`. `pixel_type` is an OpenImageIO type name ("half",
     "float", "uint8", "uint16") or type. Every image writer (write_image, bake.writers.exr, the
     specular multi-part file) starts from it."""
     import OpenImageIO as oiio
@@ -94,7 +105,7 @@ def image_spec(width, height, channels, pixel_type, *, exr, attrs=None):
     spec = oiio.ImageSpec(int(width), int(height), int(channels), kind)
     spec.attribute("DateTime", PINNED_DATETIME)
     if exr:
-        spec.attribute("compression", "zip")
+        spec.attribute("compression", EXR_COMPRESSION["half" if spec.format == oiio.HALF else "float"])
     for key, value in (attrs or {}).items():
         spec.attribute(key, value)
     return spec
@@ -146,7 +157,7 @@ def file_pixels(pixels, dtype):
     `dtype`: float32, or for "half" float16 converted by numpy from float32 (the same bits as
     OpenImageIO's own conversion, round to nearest even: every halfway value of the half range
     was compared, tests/test_process_speed_props.py), so OpenImageIO neither converts nor buffers
-    a converted copy (measured 0.31 instead of 0.41 CPU s for a 512 cube cross, zip). No copy
+    a converted copy (measured 0.31 instead of 0.41 CPU s for a 512 cube cross, zip; 0.22 instead of 0.30, piz). No copy
     when `pixels` already has that type."""
     data = np.asarray(pixels, dtype=np.float32)
     return data.astype(np.float16) if dtype == "half" else data

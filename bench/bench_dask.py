@@ -138,6 +138,10 @@ def run(root, env, cfgs, tag, extra):
     return dt, digest(out), cpu, timeline
 
 
+def _noop(x):
+    return 0
+
+
 class Running:
     """A LocalCluster as a user would run one beside bake (workers preloading bake), for --scheduler."""
 
@@ -154,6 +158,16 @@ class Running:
         self.client = distributed.Client(self.cluster, set_as_default=False)
         self.client.run(lambda: __import__("bake.pipeline.distributed").pipeline.distributed._warm())
         self.address = self.cluster.scheduler_address
+
+    def overhead(self, n=200):
+        """Seconds per task of Dask itself: n no-op tasks submitted one by one with keys (as
+        run_batch submits), each on the previous one's result, so none overlaps another."""
+        prev = None
+        t0 = time.perf_counter()
+        for i in range(n):
+            prev = self.client.submit(_noop, prev, key=f"noop-{i}-{os.getpid()}", pure=False)
+        prev.result()
+        return (time.perf_counter() - t0) / n
 
     def close(self):
         self.client.close()
@@ -217,6 +231,7 @@ def main():
         times, cpus, lines = ({k: [] for k in rows} for _ in range(3))
         same = {k: {"files": [], "manifests": []} for k in rows}
         loads = [os.getloadavg()[0]]
+        overheads = []  # seconds per chained no-op task on the running cluster
         for rep in range(args.repeat):
             ref = None
             for name, (extra, e) in rows.items():
@@ -226,6 +241,7 @@ def main():
                     # and other people may have edited the working tree since the last round)
                     running = Running(root, n)
                     extra = ["--scheduler", running.address]
+                    overheads.append(running.overhead())
                 try:
                     tag = "".join(c if c.isalnum() else "-" for c in name) + str(rep)
                     dt, d, cpu, tl = run(root, e, cfgs, tag, extra)
@@ -258,6 +274,9 @@ def main():
             print(f"| {name} | {med:.2f} | {min(times[name]):.2f} | {med / ref:.2f}x | {min(times[name]) / fast:.2f}x | "
                   f"{statistics.median(cpus[name]):.1f} | {files} | {mans} |")
         phases(lines)
+        print(f"\nDask's own cost per task (200 chained no-op tasks on the running cluster, median of "
+              f"{len(overheads)} rounds): {1e3 * statistics.median(overheads):.1f} ms; the batch has "
+              f"{statistics.median(t['tasks'] for t in lines['Dask LocalCluster']):.0f} tasks")
     finally:
         shutil.rmtree(root, ignore_errors=True)
 

@@ -367,7 +367,7 @@ class Cluster:
     def __init__(self, scheduler=None, workers=None):
         option = "--scheduler" if scheduler else "--cluster"
         t0 = time.time()
-        self.forked = forked = not scheduler and _start_forkserver()  # before Dask's import here: the two overlap
+        self.forked = forked = not scheduler and start_forkserver()  # before Dask's import here: the two overlap
         distributed = _dask(option)
         import dask
 
@@ -472,10 +472,8 @@ class Cluster:
             with contextlib.suppress(Exception):
                 self.cluster.close(timeout=10)
         self.client = self.cluster = None
-        if self.forked:  # the forkserver's socket folder (pymp-*): bake exits without the atexit hook removing it
-            from multiprocessing import util
-
-            shutil.rmtree(util.get_temp_dir(), ignore_errors=True)
+        if self.forked:
+            remove_forkserver_folder()
         with contextlib.suppress(Exception):
             self._config.__exit__(None, None, None)
         for _ in range(20):  # a worker still ending may write its last lock file while the folder goes
@@ -494,7 +492,7 @@ class Cluster:
 FORKSERVER_PRELOAD = ["bake.pipeline.dask_forkserver"]  # imports Dask's worker, bake and warp; computes the code versions
 
 
-def _start_forkserver():
+def start_forkserver():
     """Start the forkserver a LocalCluster's workers are forked from, importing Dask, bake and warp
     once (FORKSERVER_PRELOAD) while the client imports Dask and reads the items; -> whether it runs.
     Without it (no forkserver on this platform, Dask not installed) the workers are spawned and
@@ -514,6 +512,14 @@ def _start_forkserver():
     except Exception:  # noqa: BLE001 - spawned workers instead
         return False
     return True
+
+
+def remove_forkserver_folder():
+    """The forkserver's socket folder (pymp-* in the temporary folder): bake exits without the
+    atexit hook that would remove it. No more workers can be forked after this."""
+    from multiprocessing import util
+
+    shutil.rmtree(util.get_temp_dir(), ignore_errors=True)
 
 
 def _own_preload():

@@ -272,9 +272,19 @@ def command(configs, envs, config, jobs, keep_going, out, report, force, schedul
     if jobs is not None and (scheduler is not None or cluster is not None):
         raise click.UsageError("--jobs sets the local pool; with Dask the workers are --cluster local:N's "
                                "(or the existing cluster's)")
-    items = items_for(configs, envs, config, out, cache_dir, force)
-    report = Path(report) if report else Path(out or "out") / "batch-report.json"
-    check_items(items, report)
+    forkserver = False
+    if cluster is not None:  # its workers' forkserver imports Dask, bake and warp while the items are checked
+        from bake.pipeline.distributed import remove_forkserver_folder, start_forkserver
+
+        forkserver = start_forkserver()
+    try:
+        items = items_for(configs, envs, config, out, cache_dir, force)
+        report = Path(report) if report else Path(out or "out") / "batch-report.json"
+        check_items(items, report)
+    except BaseException:
+        if forkserver:
+            remove_forkserver_folder()
+        raise
     rep = Reporter(choose_mode(log_format, quiet))
     dask = None
     if scheduler is not None or cluster is not None:

@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 DATA = Path(os.environ.get("BAKE_SHARED_DATA", ROOT.parent / "shared" / "data"))
 BAKE = [str(ROOT / ".venv" / "bin" / "bake")] if (ROOT / ".venv" / "bin" / "bake").exists() else [sys.executable, "-m", "bake"]
 RUNS = int(os.environ.get("BENCH_RUNS", "5"))
+os.environ["BAKE_SERVER"] = "off"  # the bake process rows are processes (a running `bake server` must not serve them)
 ASSETS = int(os.environ.get("BENCH_ASSETS", "50"))
 
 PY360 = r"""
@@ -116,6 +117,94 @@ class Worker:
 
 def fmt(x):
     return "-" if x is None else f"{x:.3f}"
+
+
+# ---------------------------------------------------------------------------- bake server rows
+def _server_cpu(pid):
+    """CPU seconds of the server and of the request processes it has reaped (utime, stime, cutime,
+    cstime of /proc/<pid>/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return sum(int(x) for x in fields[11:15]) / os.sysconf("SC_CLK_TCK")
+
+
+def _best_of(fn, runs):
+    return min(fn() for _ in range(runs))
+
+
+def server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs):
+    """The same jobs as whole `bake` processes that are thin clients of one `bake server` (the
+    console script, BAKE_SERVER=require, a private BAKE_SERVER_DIR), beside the in-process
+    (BAKE_SERVER=off) and py360convert processes of `rows`; the client's own overhead; and the
+    50-asset build as 100 client processes. CPU: the client's plus the request's (reaped by the
+    server: its cutime/cstime)."""
+    folder = tempfile.mkdtemp(prefix="bench-srv-", dir="/tmp")
+    env = {**os.environ, "BAKE_SERVER_DIR": folder, "BAKE_SERVER": "require"}
+    start = subprocess.run([*BAKE, "server", "start", "--idle-timeout", "900"], env=env, capture_output=True, text=True)
+    if start.returncode:
+        print(f"\nbake server: did not start: {start.stderr.strip()}")
+        return
+    pid = int(start.stdout.split("pid ")[1].split(",")[0])
+    try:
+        def via(argv, runs=RUNS):
+            got = []
+            for _ in range(runs):
+                c0 = _server_cpu(pid)
+                w, c = timed([*BAKE, *argv], env=env)
+                got.append((w, c + _server_cpu(pid) - c0))
+            return min(w for w, _ in got), min(c for _, c in got)
+
+        for b, _ in jobs.values():
+            subprocess.run([*BAKE, *b], env=env, check=True, capture_output=True)  # warm: plans, page cache
+        print()
+        print("| job, warm, whole process | bake in-process (BAKE_SERVER=off) | bake through `bake server` | "
+              "py360convert process | py360 / server | in-process / server |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for name, bw, bc, pw, pc, _, _ in rows:
+            sw, sc = via(jobs[name][0])
+            py = "-" if pw is None else f"{pw:.3f} ({pc:.2f})"
+            print(f"| {labels[name]} | {bw:.3f} ({bc:.2f}) | {sw:.3f} ({sc:.2f}) | {py} | {ratio(pw, sw)} | "
+                  f"{ratio(bw, sw)} ({ratio(bc, sc)} CPU) |")
+
+        n = 4 * RUNS
+        py_pass = _best_of(lambda: timed([sys.executable, "-c", "pass"])[0], n)
+        py_client = _best_of(lambda: timed([sys.executable, "-c", "import bake.client"])[0], n)
+        version_srv = _best_of(lambda: timed([*BAKE, "--version"], env=env)[0], n)
+        off = {**env, "BAKE_SERVER": "off"}
+        version_off = _best_of(lambda: timed([*BAKE, "--version"], env=off)[0], n)
+        tiny = ["info", "procedural:uniform:size=8"]
+        tiny_srv = _best_of(lambda: timed([*BAKE, *tiny], env=env)[0], n)
+        tiny_off = _best_of(lambda: timed([*BAKE, *tiny], env=off)[0], n)
+        nosrv = {**env, "BAKE_SERVER": "", "BAKE_SERVER_DIR": folder + "-none"}
+        version_nosrv = _best_of(lambda: timed([*BAKE, "--version"], env=nosrv)[0], n)
+        print()
+        print(f"| bake server client overhead (best of {n}) | seconds |")
+        print("|---|---:|")
+        print(f"| `python -c pass` (the interpreter's start-up, site, the editable finder) | {py_pass:.4f} |")
+        print(f"| `python -c 'import bake.client'` | {py_client:.4f} |")
+        print(f"| `bake --version` through the server (the request's own work ~1 ms: the round trip) | {version_srv:.4f} |")
+        print(f"| client overhead over `python -c pass` (= the line above minus the first) | {version_srv - py_pass:.4f} |")
+        print(f"| `bake --version` in-process (BAKE_SERVER=off) | {version_off:.4f} |")
+        print(f"| `bake --version`, no server running (the failed connect, then in-process) | {version_nosrv:.4f} |")
+        print(f"| `bake info procedural:uniform:size=8` through the server / in-process | {tiny_srv:.4f} / {tiny_off:.4f} |")
+
+        t0, c0, c_cli = time.perf_counter(), _server_cpu(pid), 0.0
+        for argv in commands("s"):
+            c_cli += timed([*BAKE, *argv], env=env)[1]
+        t_srv = time.perf_counter() - t0
+        c_srv = c_cli + _server_cpu(pid) - c0
+        same = all((tmp / f"s{i}_cube.exr").read_bytes() == (tmp / f"p{i}_cube.exr").read_bytes()
+                   and (tmp / f"s{i}_sh.json").read_bytes() == (tmp / f"p{i}_sh.json").read_bytes()
+                   for i in range(ASSETS))
+        print()
+        print(f"| {ASSETS}-asset build (each: 256 cube .exr + SH .json) | seconds (CPU) | per asset | processes / server |")
+        print("|---|---:|---:|---:|")
+        print(f"| {2 * ASSETS} bake processes in-process (above) | {t_procs:.2f} ({c_procs:.1f}) | {t_procs / ASSETS:.3f} | 1.00x |")
+        print(f"| {2 * ASSETS} bake processes through one bake server | {t_srv:.2f} ({c_srv:.1f}) | {t_srv / ASSETS:.3f} | "
+              f"{t_procs / t_srv:.2f}x ({c_procs / c_srv:.2f}x CPU) |")
+        print(f"\noutputs through the server and of the in-process runs byte-identical: {same}")
+    finally:
+        subprocess.run([*BAKE, "server", "stop"], env=env, capture_output=True)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def ratio(a, b):
@@ -247,6 +336,7 @@ def main():
               f"{t_procs / t_worker:.2f}x ({c_procs / c_worker:.2f}x CPU) |")
         print(f"| cmft, {ASSETS} processes | {'-' if not cmft else 'not scripted'} | | |")
         print(f"\noutputs of the worker and of the processes byte-identical: {same}")
+        server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs)
         print(f"cmft: {'found at ' + cmft + ' (not scripted here)' if cmft else 'not installed on this machine (no binary, cannot be built here): column left out'}")
         print(f"load average after: {os.getloadavg()[0]:.1f}")
     finally:

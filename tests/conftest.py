@@ -17,6 +17,9 @@ for _p in (ROOT, ROOT / "tests"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 SHARED_DATA = Path(os.environ.get("BAKE_SHARED_DATA", ROOT.parent / "shared" / "data"))
+# A `bake server` a developer has running must not serve the suite's `bake` processes (tests of
+# the server itself set BAKE_SERVER for the processes they start: tests/cli/test_server.py).
+os.environ.setdefault("BAKE_SERVER", "off")
 
 
 def shared(rel):

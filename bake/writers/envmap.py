@@ -18,7 +18,7 @@ from bake.envmap import EnvMap
 from bake.errors import BakeError
 from bake import layouts
 from bake.layouts import cube
-from bake.writers.image import FLOAT_EXTS, file_pixels, fit_pixels, image_format, pixel_type, write_image
+from bake.writers.image import FLOAT_EXTS, RowBands, file_pixels, fit_pixels, image_format, pixel_type, write_image
 
 TARGETS = layouts.forms()  # --to values: every layout, the cube's packings, faces
 
@@ -44,7 +44,8 @@ def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, ove
         if packing not in cube.PACKINGS:
             raise BakeError("--to", f"unknown cube packing {packing!r} (expected one of {', '.join(cube.PACKINGS)}, faces)")
         attrs["bake:packing"] = packing
-        write_image(path, cube.pack(data, packing), attrs=attrs, **opts)
+        image = _packed_bands(data, packing) if opts.get("checked") else cube.pack(data, packing)
+        write_image(path, image, attrs=attrs, **opts)
         return [path]
     if env.layout == "paraboloid":
         if "{face}" in path:
@@ -55,6 +56,25 @@ def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, ove
         raise BakeError(path, f"{{face}} in the output path needs a cube or paraboloid, not {env.layout}")
     write_image(path, data[0], attrs=attrs, **opts)
     return [path]
+
+
+def _packed_bands(data, packing):
+    """cube.pack(data, packing) as RowBands, one row of faces at a time (the cells of
+    cube.CROSS_SLOTS, unused ones black): a 512 cube's float hcross is written holding 12.6 MB of
+    it instead of 37.7 MB (tests/test_process_speed_props.py compares the bands with pack)."""
+    (cols, rows), slots = cube.CROSS_SLOTS[packing]
+    n, c = data.shape[1], data.shape[3]
+
+    def make():
+        faces = cube.view_to_storage(data)  # storage -> inside-view faces, as pack does
+        for r in range(rows):
+            band = np.zeros((n, cols * n, c), dtype=data.dtype)
+            for face, (col, row, rot) in zip(faces, slots):
+                if row == r:
+                    band[:, col * n : (col + 1) * n] = face[::-1, ::-1] if rot else face
+            yield band
+
+    return RowBands((rows * n, cols * n, c), data.dtype, make)
 
 
 def _per_face(pattern, faces, names, attrs, opts):

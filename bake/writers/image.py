@@ -111,6 +111,31 @@ def image_spec(width, height, channels, pixel_type, *, exr, attrs=None):
     return spec
 
 
+class RowBands:
+    """An image as bands of rows, top to bottom, made one at a time: `make()` yields (h_i, W, C)
+    arrays whose heights add up to `shape[0]`. OpenImageIO writes them as scanlines, which gives
+    the bytes of one write_image of the whole image (compared for .exr half / float, .hdr, .tif
+    and .pfm, bands aligned to compression blocks or not), while only one band exists."""
+
+    def __init__(self, shape, dtype, make):
+        self.shape, self.dtype, self.make = tuple(shape), np.dtype(dtype), make
+
+
+def _write_pixels(out, img):
+    if not isinstance(img, RowBands):
+        return out.write_image(np.ascontiguousarray(img))
+    y = 0
+    for band in img.make():
+        if band.shape[1:] != img.shape[1:] or band.dtype != img.dtype:
+            raise ValueError(f"RowBands: band {band.shape} {band.dtype} (expected (h, {img.shape[1]}, {img.shape[2]}) {img.dtype})")
+        if not out.write_scanlines(y, y + band.shape[0], 0, np.ascontiguousarray(band)):
+            return False
+        y += band.shape[0]
+    if y != img.shape[0]:
+        raise ValueError(f"RowBands: {y} rows written (expected {img.shape[0]})")
+    return True
+
+
 def write_oiio(path, images, specs, *, mode="subimages", where=None):
     """The one OpenImageIO file writer: `images` ((H, W, C) float32 arrays) with their `specs`
     (image_spec), as one file at `path`. One image is a plain file; several are its subimages
@@ -122,6 +147,7 @@ def write_oiio(path, images, specs, *, mode="subimages", where=None):
                    OpenImageIO writes OpenEXR MIP levels only for a texture, so a spec without a
                    `textureformat` gets "Plain Texture"
 
+    An image may also be a RowBands (its rows top to bottom, written as scanlines as they come).
     The caller makes the file atomic (path is a temporary of bake.fileio); an error is a
     FormatError naming `where` (default: path)."""
     import OpenImageIO as oiio
@@ -145,7 +171,7 @@ def write_oiio(path, images, specs, *, mode="subimages", where=None):
                 opened = out.open(str(path), tuple(specs) if mode == "subimages" and len(specs) > 1 else spec)
             else:
                 opened = out.open(str(path), spec, append)
-            if not opened or not out.write_image(np.ascontiguousarray(img)):
+            if not opened or not _write_pixels(out, img):
                 level = f" {'part' if mode == 'subimages' else 'level'} {i}" if len(images) > 1 else ""
                 raise FormatError(where, f"cannot write{level}: {out.geterror() or oiio.geterror()}")
     finally:
@@ -174,6 +200,8 @@ def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None
     float16 pixels for a "half" file are written as they are (file_pixels)."""
     path = Path(path)
     ext = path.suffix.lower()
+    if isinstance(pixels, RowBands):
+        return _write_bands(path, pixels, dtype=dtype, attrs=attrs, checked=checked)
     pixels = np.asarray(pixels)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
@@ -192,3 +220,20 @@ def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None
     spec = image_spec(w, h, c, dtype, exr=ext == ".exr", attrs=attrs)
     with atomic_path(path) as tmp:
         write_oiio(tmp, [data], [spec], where=path)
+
+
+def _write_bands(path, bands, *, dtype, attrs, checked):
+    """write_image of a RowBands: float containers only, pixels already checked (fit_pixels)
+    and of the file's type (file_pixels), as write_envmap makes them."""
+    ext = path.suffix.lower()
+    _, dtype = image_format(path, dtype)
+    if ext not in FLOAT_EXTS or not checked:
+        raise ValueError(f"write_image: row bands are for checked float containers (got {ext}, checked={checked})")
+    if bands.dtype != (np.float16 if dtype == "half" else np.float32):
+        raise ValueError(f"write_image: {bands.dtype} row bands for {dtype} pixels (expected file_pixels' type)")
+    h, w, c = bands.shape
+    if ext == ".hdr" and c != 3:
+        raise FormatError(path, f"Radiance HDR holds 3 channels, got {c}")
+    spec = image_spec(w, h, c, dtype, exr=ext == ".exr", attrs=attrs)
+    with atomic_path(path) as tmp:
+        write_oiio(tmp, [bands], [spec], where=path)

@@ -1,7 +1,8 @@
 """The specular chain's own error estimate and --max-error (bake.products.specular, issue 15):
 
-    e = sqrt(e_noise^2 + e_blur^2)   per level: a replica pass (another seed) for the noise, a blur
-                                     probe (every lod one coarser) for the filtering bias
+    e = sqrt(e_noise^2 + e_blur^2)   per level: a replica pass (another seed) for the noise, blur
+                                     probes (every lod one coarser; one finer, for the output's and
+                                     the replica's seed) for the filtering bias
 
 checked against the exact float64 convolution (the reference mode's kernel, itself checked against
 tests/reference/specular_ref.py in test_specular.py), plus the estimate's parts against closed
@@ -104,6 +105,44 @@ def test_blur_bias_matches_twin():
     np.testing.assert_allclose(got, 0.03 / 3.0, rtol=1e-9)  # a uniform 3 % change over 4^1 - 1
 
 
+def test_down_probe_is_unbiased_under_noise_and_falls_back_when_unresolved():
+    """The down probes' estimate (blur_bias): per texel X - X_down = (1 - 4^-k) b + the finer read's
+    own noise, independent for the output's and the replica's seed, so the mean product of the two
+    differences is |(1 - 4^-k) b|^2 whatever that noise (the squared difference alone is not)."""
+    rng = np.random.default_rng(11)
+    faces, n = 6, 16  # 1536 texels: a subset of 1024
+    x = np.abs(rng.normal(2.0, 0.3, (faces, n, n, 3)))
+    omega = EnvMap("cube", x.astype(np.float32)).solid_angles()
+    index = S.replica_texels(x[..., 0].size)
+    xs = x.reshape(-1, 3)[index]
+    b = 0.02 * xs * rng.choice([-1.0, 1.0], xs.shape)  # a 2 % bias of either sign per texel and channel
+    kd = 1.0 - 4.0 ** -S.BLUR_PROBE_DOWN
+    sigma = 0.02 * np.sqrt(np.mean(xs * xs))  # the finer reads' noise: as large as the bias
+    rep = xs + rng.normal(0.0, 0.01, xs.shape)  # a replica (its own noise)
+    down = xs - kd * b + rng.normal(0.0, sigma, xs.shape)
+    rdown = rep - kd * b + rng.normal(0.0, sigma, xs.shape)
+    up = xs  # an up probe that sees nothing: the down probe's figure must win
+    got = S.blur_bias(x, up, index, omega, rep, down, rdown)
+    # twin, from the formula: the products' weighted sum over the subset, less BLUR_DOWN_SIGMAS
+    # standard errors of that sum (the texels' terms independent)
+    w = omega.reshape(-1)[index, None]
+    u = w[:, 0] * np.sum((xs - down) * (rep - rdown), axis=1)
+    low = u.sum() - S.BLUR_DOWN_SIGMAS * np.sqrt(u.size * u.var())
+    want = np.sqrt(low / np.sum(w * xs * xs)) / kd
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    truth = np.sqrt(np.sum(w * b * b) / np.sum(w * xs * xs))
+    # 1024 texels' products, each of noise ~ its mean: relative spread of the sum ~ 5 %, of its
+    # root 2.5 %; the 2-sigma lower bound takes ~5 % off the root: 10 % in all
+    assert abs(got / truth - 1.0) <= 0.10, (got, truth)
+    # the squared difference alone reads the noise as bias: sqrt(1 + (sigma / kd b)^2) ~ 1.25x here
+    plain = np.sqrt(np.sum(w * (xs - down) ** 2) / np.sum(w * xs * xs)) / kd
+    assert plain > 1.15 * truth, (plain, truth)
+    # noise alone (no bias): the lower bound is below the up probe's 0, so the up probe stands
+    down0 = xs + rng.normal(0.0, sigma, xs.shape)
+    rdown0 = rep + rng.normal(0.0, sigma, xs.shape)
+    assert S.blur_bias(x, up, index, omega, rep, down0, rdown0) == 0.0
+
+
 def test_replica_subset_spread_and_fixed():
     for n in (6, 384, 1536, 6 * 128 * 128):
         idx = S.replica_texels(n)
@@ -121,10 +160,11 @@ def test_replica_subset_spread_and_fixed():
 
 
 def test_probe_at_lod_zero_is_the_output_itself(monkeypatch):
-    # the blur probe runs the output's own seed and samples through the indexed path: with no lod
-    # change it must reproduce the written texels bit for bit, so e_blur is exactly 0 (and the
-    # replica pass, another seed, is not)
+    # the blur probes run the output's own seed and samples through the indexed path (and the
+    # down probes the replicas' too): with no lod change they must reproduce the written and the
+    # replica texels bit for bit, so e_blur is exactly 0 (and the replica pass, another seed, is not)
     monkeypatch.setattr(S, "BLUR_PROBE_LOD", 0.0)
+    monkeypatch.setattr(S, "BLUR_PROBE_DOWN", 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         chain = S.prefilter(sky_sun(32, sun=1.0e3), 16, quality="draft")
     for lev, parts in enumerate(chain.error_parts):
@@ -164,6 +204,36 @@ def test_estimate_bounds_measured_error_sky_sun(quality, lobe):
     chain = S.prefilter(src, 32, lobe=lobe, quality=quality)
     exact = S.prefilter(src, 32, lobe=lobe, quality="reference")
     _check_estimate(chain, exact, f"sky_sun {lobe} {quality}")
+
+
+def horizon(n=64):
+    """A sky of 10 over a ground of 0.5 with a sharp horizon (at elevation asin 0.1): an edge, whose
+    blur grows as the footprint's width (2x per lod), not its area (4x)."""
+    d = ref.cube_directions(n)
+    return EnvMap("cube", (np.where(d[..., 1] > 0.1, 10.0, 0.5)[..., None] * np.array([1.0, 0.9, 0.8])).astype(np.float32))
+
+
+def test_down_probe_sees_the_blur_of_an_edge(monkeypatch):
+    """At r 0.2 from a 64 source (a lobe ~3 texels wide, its samples near the lod clamp) the blur
+    of an edge grows as the footprint's width, so the up probe's area law ((X_up - X) / 3) reads
+    it low; the down probe measures the top lod step itself. Measured against the float64 twin of
+    the exact convolution; the bias there is sqrt(measured^2 - e_noise^2) (e_noise checked against
+    its closed form above). Measured: e_blur 2.09 %, that bias 2.15 %, the up probe alone 1.35 %."""
+    env = horizon()
+    lv_size, alpha = 16, S.roughness_to_alpha(0.2)
+    r = ref.exact_convolution(ref.cube_directions(64), env.solid_angles(), env.data, ref.cube_directions(lv_size), "ggx", alpha)
+    chain = S.prefilter(env, 32, quality="draft", roughness=[0.0, 0.2])
+    lv = chain.levels[1]
+    m = S.relative_rmse(lv.data, r.reshape(lv.data.shape), lv.solid_angles())
+    parts = chain.error_parts[1]
+    bias = np.sqrt(m * m - parts["noise"] ** 2)
+    # the realised error of 1536 texels and a subset's estimate: ~5 % each; 20 % either way
+    assert 0.8 <= parts["blur"] / bias <= 1.25, (parts, m, bias)
+    assert m <= MEASURED_OVER_ESTIMATE * chain.error[1], (m, chain.error)
+    # the up probe alone (the down probe never resolved) reads the edge's blur at ~0.6x
+    monkeypatch.setattr(S, "BLUR_DOWN_SIGMAS", float("inf"))
+    up = S.prefilter(env, 32, quality="draft", roughness=[0.0, 0.2]).error_parts[1]
+    assert up["noise"] == parts["noise"] and up["blur"] <= 0.75 * bias, (up, bias)
 
 
 # ---------------------------------------------------------------------------- --max-error
@@ -314,18 +384,27 @@ def _source(name, size):
     return resample(ingest.load(path, nonfinite="zero", from_layout=frm), "cube", size)
 
 
-# Where the estimate misses (measured, 32 chain from a 64 source), always at level 1 (r 0.2, a
-# lobe ~40 source texels wide), which differs from the texel-centre reference by more than the
-# replica and probe terms see: without max_error there is no spot check to catch it, and with it
-# the spot check's 64 texels can miss an interior's lamps. (st_fagans_interior's max_error level 1,
-# 0.846 % measured against 0.545 % estimated with the cap of 64 lights, holds since every lamp
-# texel is a light: issue 15.)
+# Where the estimate misses (measured, 32 chain from a 64 source): at production level 1 (r 0.2,
+# a lobe ~3 texels wide) of the two environments whose light is almost all in exact lights, at
+# ~1e-4, where the chain and the texel-centre reference differ in a way no pass of the estimate
+# sees (measured with 128 seeds: the chain's expectation, its noise and its bias; docs/specular.md):
+# the chain divides each light by the exact int W, the reference by its own centre-rule sum
+# sum_j W(n.l_j) omega_j, off by -0.02 .. +0.12 % per texel here (a constant source keeps the
+# reference exact: it is not the worse quadrature, its difference from a 4x4-sub-point quadrature
+# of the same texels is smaller than with int W), and mip 0's bilinear reconstruction of what is
+# left (spot1Lux: two clamped texels) is not the texel-centre sum. Holds at draft and
+# --max-error; without a spot check there is nothing to catch it. (kloofendal_overcast's draft
+# level 1, 2.87 % measured against 1.86 %, holds since the down probe, 2.51 %: the blur of
+# texel-scale detail grows as the footprint's width, not its area. st_fagans_interior's max_error
+# level 1 holds since every lamp texel is a light: issue 15.)
 KNOWN_MISSES = {
-    "latlong/kloofendal_overcast_1k.hdr": "draft level 1: measured 2.87 %, estimated 1.86 % (1.55x)",
-    "synthetic/spot1Lux.hdr": "production level 1: measured 0.026 %, estimated 0.013 % (2x)",
-    # every lamp a light (issue 15) took its production error from 0.52-1.03 % to 0.01-0.06 % per
-    # level; what is left at level 1 is that texel-centre difference, the same with every light exact
-    "latlong/studio_small_09_1k.hdr": "production level 1: measured 0.013 %, estimated 0.0070 % (1.9x)",
+    # 0.0157 % from the lights' normaliser alone (bias 0.0127 %, of it 0.004 % blur; noise 0.0039 %)
+    "latlong/studio_small_09_1k.hdr": "production level 1: measured 0.013 %, estimated 0.0070 % (1.9x): the lights' "
+                                      "normaliser, int W against the reference's centre-rule sum",
+    # bias 0.014 % (of it 0.008-0.010 % blur), noise 0.018 % in a few texels at the lamp, of which the
+    # 1024-texel replica subset of this 1536-texel level reads 0.0097 %
+    "synthetic/spot1Lux.hdr": "production level 1: measured 0.026 %, estimated 0.013 % (2x): the lamp's few "
+                              "texels of noise and mip 0's bilinear reconstruction",
 }
 
 

@@ -201,28 +201,86 @@ def replica_noise(data, replica, index, omega):
 # The blur bias. A filtered sample reads the chain at the lod where one texel covers its solid
 # angle Omega_s = 1 / (S pdf), so the estimator converges to the environment blurred by a
 # footprint of area ~ Omega_s, not to the lobe integral itself; the replicas share that blur and
-# cannot see it. For a symmetric footprint of variance sigma^2 (~ its area) the blurred value is
-# L + sigma^2 / 2 Laplacian(L) + O(sigma^4) (second-order Taylor expansion), so its bias is
-# proportional to the area. A probe pass re-reads the subset with the output's own seed and
-# samples (the same directions: their noise cancels), every lod BLUR_PROBE_LOD coarser, i.e. the
-# area 4^BLUR_PROBE_LOD times larger:
+# cannot see it. Probe passes re-read the subset with the same seeds and samples (the same
+# directions and lod dither: their noise mostly cancels) at shifted lods, each a finite
+# difference of the bias b(lod) of every sample's read:
 #
-#     X_probe - X ~ (4^BLUR_PROBE_LOD - 1) bias   =>   e_blur = rel. RMS(X_probe - X) / (4^BLUR_PROBE_LOD - 1)
+#   up    every lod BLUR_PROBE_LOD coarser. For a smooth L the blurred value is
+#         L + sigma^2 / 2 Laplacian(L) + O(sigma^4) (second-order Taylor expansion), so b grows as
+#         the footprint's area, 4x per lod, and X_up - X ~ (4^k - 1) b:
+#             e_up = rel. RMS(X_up - X) / (4^k - 1)
+#   down  every lod BLUR_PROBE_DOWN finer, with the output's seed and the first replica's. The
+#         step X - X_down is measured, only the rest below it is taken from the area law,
+#         b = (X - X_down) / (1 - 4^-k), and two independent steps (the output's and a
+#         replica's: E[d . d'] = |E d|^2) give the square without their noise:
+#             e_down^2 = max(0, sum_i omega_i (X - X_down).(X' - X'_down)) / sum_i omega_i |X|^2 / (1 - 4^-k)^2
+#
+# and e_blur = max(e_up, e_down). Each fails low in its own regime. The up probe where the bias
+# does not grow as the area: at r 0.2 from a 64 source it grows 1.6-2.1x per lod (texel-scale
+# detail across a lobe a few texels wide blurs with the footprint's width), and the kernel's clamp
+# at lod 0 leaves a sample below lod -k unmoved (kloofendal_overcast, draft: e_up 1.35 % for a
+# blur of 2.2 % measured with 128 seeds, e_down 2.16 %). The down probe where the level is small and its finer reads
+# noisy, or its noise sits in a few texels: the product's spread is then of the order of itself
+# (ennis, r 0.6, 96 texels: below 0 for a bias of 0.32 %, e_up 0.41 %; spot1Lux at draft, a
+# single lamp: 0.092 % for a bias of 0.009 %), so it counts by its one-sided BLUR_DOWN_SIGMAS
+# lower bound (97.7 %: the texels' terms are independent). Where both hold they agree
+# (0.88-1.05x of each other on kloofendal's levels 2-5). The down probes run on the levels whose lobe covers
+# fewer than SPOT_LOBE_TEXELS source texels (narrow_lobe: level 1 of a 32 chain from a 64 source,
+# or of a 256 or 512 chain), where the samples sit at the clamp: over the 25 environments of
+# tests/products/test_specular_error.py the down probe's figure was the larger on 9 level-1
+# estimates and on 2 others (by 3 % and, on the conservative side, 1.5x), and two passes of a
+# subset are cheap on a level of 3/4 of the chain's texels. What neither probe sees is the bias
+# of mip 0's bilinear reconstruction against the texel-centre convolution (the spot check below).
 BLUR_PROBE_LOD = 1.0
+BLUR_PROBE_DOWN = 1.0
+BLUR_DOWN_SIGMAS = 2.0
 
 
-def blur_bias(data, probe, index, omega):
-    """e_blur of a level from its radiance, the blur probe's (m, 3) at `index`, and its solid angles."""
+def blur_terms(data, probe, index, omega, replica=None, down=None, replica_down=None):
+    """Per texel of the subset (m,), summed over RGB: the squared-blur terms of the larger of the
+    two estimates (the docstring of blur_bias), so that sum omega_i t_i / sum omega_i |X_i|^2 =
+    e_blur^2. Without the down probes (tests): the up probe's alone."""
     x = np.asarray(data, np.float64).reshape(-1, 3)[index]
-    d = np.asarray(probe, np.float64) - x
-    w = np.asarray(omega, np.float64).reshape(-1)[index, None]
-    den = float(np.sum(w * x * x))
+    w = np.asarray(omega, np.float64).reshape(-1)[index]
+    k = 4.0 ** BLUR_PROBE_LOD - 1.0
+    # BLUR_PROBE_LOD = 0 (the probe is the output itself, as a test sets it): the raw difference
+    up = np.sum((np.asarray(probe, np.float64) - x) ** 2, axis=1) / (k * k if k > 0.0 else 1.0)
+    if down is None:
+        return up
+    rdown = np.asarray(replica_down, np.float64).reshape(-1, len(index), 3)
+    rep = np.asarray(replica, np.float64).reshape(-1, len(index), 3)[: len(rdown)]  # the replicas with a down probe
+    d = x - np.asarray(down, np.float64)
+    d2 = rep - rdown
+    kd = 1.0 - 4.0 ** -BLUR_PROBE_DOWN
+    dn = np.mean(np.sum(d[None] * d2, axis=2), axis=0) / (kd * kd if kd > 0.0 else 1.0)
+    # the down probe's sum only as far as it is resolved: its one-sided BLUR_DOWN_SIGMAS lower
+    # bound, the texels' terms being independent (each texel's rotations are its own)
+    u = w * dn
+    low = float(np.sum(u) - BLUR_DOWN_SIGMAS * np.sqrt(u.size * np.var(u)))
+    if low <= float(np.sum(w * up)):
+        return up
+    return dn * (low / float(np.sum(u)))
+
+
+def narrow_lobe(lobe, alpha, texel_mean):
+    """A level whose lobe covers fewer than SPOT_LOBE_TEXELS source texels of mean solid angle
+    `texel_mean` (int W / max W): the spot check's levels (under max_error) and the down probes'."""
+    norm, peak = lobe_norm(lobe, alpha)
+    return norm / peak < SPOT_LOBE_TEXELS * texel_mean
+
+
+def blur_bias(data, probe, index, omega, replica=None, down=None, replica_down=None):
+    """e_blur of a level from its radiance (faces, h, w, 3), the up probe's (m, 3) at the flat
+    texel indices `index`, its solid angles, and the replica passes (m, 3) or (passes, m, 3) with
+    the down probes of the output's seed (m, 3) and of the first replicas' ((k, m, 3), k <= passes;
+    none on a level that is not narrow_lobe)."""
+    x = np.asarray(data, np.float64).reshape(-1, 3)[index]
+    w = np.asarray(omega, np.float64).reshape(-1)[index]
+    den = float(np.sum(w[:, None] * x * x))
     if den <= 0.0:  # an all-black level
         return 0.0
-    rms = float(np.sqrt(np.sum(w * d * d) / den))
-    # BLUR_PROBE_LOD = 0 (the probe is the output itself, as the tests set it): the raw difference
-    scale = 4.0 ** BLUR_PROBE_LOD - 1.0
-    return rms / scale if scale > 0.0 else rms
+    t = blur_terms(data, probe, index, omega, replica, down, replica_down)
+    return float(np.sqrt(max(0.0, float(np.sum(w * t))) / den))
 
 
 # The spot check. For a lobe only a few source texels wide the estimator and the reference part
@@ -241,15 +299,16 @@ SPOT_LOBE_TEXELS = 256.0
 SPOT_TEXELS = 64
 
 
-def spot_floor(data, exact, replica, probe, index, spot, omega):
+def spot_floor(data, exact, replica, probe, index, spot, omega, down=None, replica_down=None):
     """floor of a level: at the spot texels (positions `spot` within the replica subset `index`),
     the part of the squared error against the exact convolution that the same texels' replica and
     probe terms do not explain, relative to the spot texels' mean square radiance. Per spot
     texel s (summed over RGB)
 
-        t_s = omega_s (|X_s - R_s|^2 - |X_s - X'_s|^2 / 2 - |X_probe,s - X_s|^2 / (4^k - 1)^2)
+        t_s = omega_s (|X_s - R_s|^2 - |X_s - X'_s|^2 / 2 - b2_s)
 
-    and floor^2 = max(0, sum t_s) / sum omega_s |X_s|^2. Taken texel by texel, a firefly in the
+    (b2_s the spot texel's term of the level's blur estimate, blur_terms) and floor^2 =
+    max(0, sum t_s) / sum omega_s |X_s|^2. Taken texel by texel, a firefly in the
     subset adds its noise to both sides alike. (A one-sided 2-sigma lower bound on the sum, tried
     so that a pilot's noise would not pass for a floor, removes the real floor of a lamp-lit
     interior too: its lamps sit in a few of the 64 texels, so the terms' spread is as large as
@@ -258,10 +317,9 @@ def spot_floor(data, exact, replica, probe, index, spot, omega):
     rep = np.asarray(replica, np.float64).reshape(-1, len(index), 3)[:, spot]
     e2 = (x - np.asarray(exact, np.float64)) ** 2
     n2 = np.mean((x[None] - rep) ** 2, axis=0) / 2.0
-    k = 4.0 ** BLUR_PROBE_LOD - 1.0
-    b2 = (np.asarray(probe, np.float64)[spot] - x) ** 2 / (k * k if k > 0.0 else 1.0)
+    b2 = blur_terms(data, probe, index, omega, replica, down, replica_down)[spot]
     w = np.asarray(omega, np.float64).reshape(-1)[index][spot]
-    t = w * np.sum(e2 - n2 - b2, axis=1)
+    t = w * (np.sum(e2 - n2, axis=1) - b2)
     den = float(np.sum(w[:, None] * x * x))
     if den <= 0.0:  # an all-black level
         return 0.0
@@ -866,6 +924,10 @@ def prefilter(
             firsts[lev] = first
             first += 2 * n
         tab = wp.array(np.concatenate([t for t, _ in tables]), dtype=wp.vec4, device="cpu")
+        # the down probes' table: the same samples at the same offsets, every lod BLUR_PROBE_DOWN lower
+        down_tab = np.concatenate([t for t, _ in tables])
+        down_tab[:, 3] -= BLUR_PROBE_DOWN
+        down_tab = wp.array(down_tab, dtype=wp.vec4, device="cpu")
         wts = wp.array(np.concatenate([w for _, w in tables]), dtype=float, device="cpu")
         launches, got = [], {}
         for lev, count in levels_counts.items():
@@ -888,6 +950,14 @@ def prefilter(
             # the blur probe: the output's own seed and samples, each read BLUR_PROBE_LOD coarser
             args[5] = firsts[lev] + count  # (samples' first index)
             launches.append((kernel, len(index), [*args, 0x5EED + lev, sub, 1, blur], count + nl))
+            # the down probes of a narrow lobe: the output's and the first replica's seed and
+            # samples, each read BLUR_PROBE_DOWN finer (blur_bias)
+            dargs = [*args]
+            dargs[3], dargs[5] = down_tab, firsts[lev]
+            down_seeds = (0x5EED + lev, REPLICA_SEED + lev) if narrow_lobe(lobe, alpha, texel_mean) else ()
+            downs = [wp.zeros(len(index), dtype=wp.vec3, device="cpu") for _ in down_seeds]
+            for seed, dn in zip(down_seeds, downs):
+                launches.append((kernel, len(index), [*dargs, seed, sub, 1, dn], count + nl))
             spot_out = spot_index = None
             if spot:  # the exact convolution at a few texels of the replica subset (see SPOT_TEXELS)
                 spot_index = np.arange(0, len(index), max(1, len(index) // SPOT_TEXELS))[:SPOT_TEXELS]
@@ -903,19 +973,21 @@ def prefilter(
                 fargs = [*args[:7], *diff, *args[14:]]
                 fargs[5] = firsts[lev]
                 launches.append((kernel, len(index), [*fargs, 0x5EED + lev, sub, 1, flat], count + int(diff[3].numpy()[0])))
-            got[lev] = (out, reps, blur, index, spot_out, spot_index, h, w, flat)
+            got[lev] = (out, reps, blur, index, spot_out, spot_index, h, w, flat, downs)
         runtime.launch_many(launches, threads=threads)
         res = {}
-        for lev, (out, reps, blur, index, spot_out, spot_index, h, w, diff) in got.items():
+        for lev, (out, reps, blur, index, spot_out, spot_index, h, w, diff, downs) in got.items():
             data = out.numpy().reshape(lay.faces, h, w, 3)
             omega = EnvMap(layout, data).solid_angles()
             rep = np.stack([r.numpy() for r in reps])
             probe = blur.numpy()
-            floor = 0.0 if spot_out is None else spot_floor(data, spot_out.numpy(), rep, probe, index, spot_index, omega)
+            down, rdown = (downs[0].numpy(), downs[1].numpy()[None]) if downs else (None, None)
+            floor = 0.0 if spot_out is None else spot_floor(data, spot_out.numpy(), rep, probe, index, spot_index, omega,
+                                                            down, rdown)
             cut = None if diff is None else cut_error(data, data.reshape(-1, 3)[index].astype(np.float64) - diff.numpy(),
                                                       index, omega)
-            res[lev] = (data, replica_noise(data, rep, index, omega), blur_bias(data, probe, index, omega), floor,
-                        spot_out is not None, cut)
+            res[lev] = (data, replica_noise(data, rep, index, omega), blur_bias(data, probe, index, omega, rep, down, rdown),
+                        floor, spot_out is not None, cut)
         return res
 
     out_levels, errors, parts, launches = [None] * len(sizes), [0.0] * len(sizes), [None] * len(sizes), []

@@ -1,4 +1,4 @@
-"""Properties of the warm convert path's fast routes (docs/performance.md): each gives what the
+"""Properties of the warm convert path's fast routes (docs/worker.md): each gives what the
 slow route it replaced gives, to the bit, and one in-process convert holds at most twice the
 images it works on.
 
@@ -180,7 +180,7 @@ def _images_held(h, w, to_faces, size):
 def test_convert_peak_within_twice_the_images(tmp_path, out, to):
     """tracemalloc's peak (numpy and warp's numpy-backed arrays report to it) of one warm
     in-process `bake convert` of a 1024x512 lat-long -> 256 cube stays within 2x the images it
-    holds (input + chain + output). Measured: ~1.1x (docs/performance.md)."""
+    holds (input + chain + output). Measured: ~1.1x (docs/worker.md)."""
     import OpenImageIO as oiio
 
     from bake.cli import main as bake_main

@@ -28,7 +28,7 @@ PREVIEW_EXTS = {".png": "uint8", ".jpg": "uint8", ".jpeg": "uint8"}
 PINNED_DATETIME = "1970:01:01 00:00:00"
 # OpenEXR compression of the .exr files bake writes, by pixel type: the lossless codec that is
 # both smaller and faster to write for bake's outputs (measured on resampled maps, CPU s of the
-# write, OpenEXR 3.5; table and command in docs/performance.md):
+# write, OpenEXR 3.5; table and command in docs/worker.md):
 #   half   PIZ   512 cube cross 5.39 MB / 0.23 s (ZIP 5.48 / 0.26); 2k lat-long 6.01 / 0.17 (6.19 /
 #                0.23); nine 1k panoramas 9.84 MB / 0.39 s (10.08 / 0.50); reads cost the same
 #   float  ZIP   512 cube cross 16.7 MB / 0.55 s (PIZ 17.8 / 1.06: wavelets do not pay on full

@@ -384,6 +384,45 @@ def _source(name, size):
     return resample(ingest.load(path, nonfinite="zero", from_layout=frm), "cube", size)
 
 
+def subtexel_source(env, k):
+    """Float64 twin of a finer quadrature of the SAME piecewise-constant cube map: each source texel
+    split into k x k sub-points of its value, each with its own direction and exact solid angle
+    (A(s, t) = atan2(s t, sqrt(s^2 + t^2 + 1)) at its corners): (directions (N, 3), omega (N,),
+    radiance (N, 3)) for ref.exact_convolution."""
+    n = env.width
+    e = -1.0 + 2.0 * np.arange(n * k + 1) / (n * k)
+    c = 0.5 * (e[1:] + e[:-1])
+    a = np.arctan2(e[None, :] * e[:, None], np.sqrt(e[None, :] ** 2 + e[:, None] ** 2 + 1.0))
+    om = a[1:, 1:] - a[:-1, 1:] - a[1:, :-1] + a[:-1, :-1]
+    s, t = np.meshgrid(c, c)
+    d = np.stack([np.stack(f(s, t), -1) for f in ref._CUBE]).reshape(-1, 3)
+    rad = np.repeat(np.repeat(env.data.astype(np.float64), k, axis=1), k, axis=2)
+    return d / np.linalg.norm(d, axis=1, keepdims=True), np.broadcast_to(om[None], (6, n * k, n * k)).reshape(-1), rad.reshape(-1, 3)
+
+
+@pytest.mark.slow  # ~3 s: 96 texels against 393216 sub-points
+@pytest.mark.data
+def test_reference_quadrature_is_far_below_the_error_it_measures():
+    """The texel-centre reference is itself a quadrature of the piecewise-constant source. Against
+    a 4x4-sub-point quadrature of the same texels (subtexel_source) it differs at level 1 (r 0.2,
+    a lobe ~3 texels wide) of kloofendal_overcast by 0.05 % (measured over all 1536 texels; 2x2:
+    0.04 %, 8x8: 0.06 %, converging as h^2), against the 2.9 % the draft chain is measured at there:
+    the reference is not what made that level miss. (Where bright texels dominate it is not so:
+    procedural sky 1.2 %, spot1Lux 2.0 % -- the chain's lights and the reference both put a light
+    at its texel's centre; docs/specular.md.)"""
+    src = _source("latlong/kloofendal_overcast_1k.hdr", 64)
+    alpha = S.roughness_to_alpha(0.2)
+    out = ref.cube_directions(16).reshape(-1, 3)
+    idx = S.replica_texels(out.shape[0], 96)
+    d, om = ref.cube_directions(64), src.solid_angles()
+    centre = ref.exact_convolution(d, om, src.data, out[idx], "ggx", alpha)
+    fine = ref.exact_convolution(*subtexel_source(src, 4), out[idx], "ggx", alpha)
+    w = EnvMap("cube", np.zeros((6, 16, 16, 3), np.float32)).solid_angles().reshape(-1)[idx]
+    # 96 texels of the 1536: 0.05 % over the level; 0.15 % leaves room for the subset's spread and is
+    # still 1/19 of the chain's measured 2.87 %
+    assert ref.relative_rms_difference(fine, centre, w) <= 0.0015
+
+
 # Where the estimate misses (measured, 32 chain from a 64 source): at production level 1 (r 0.2,
 # a lobe ~3 texels wide) of the two environments whose light is almost all in exact lights, at
 # ~1e-4, where the chain and the texel-centre reference differ in a way no pass of the estimate

@@ -19,6 +19,11 @@ malformed line), and a 50-asset build (50 1k panoramas, cycled over the 12 in ..
 -> 256 cube .exr (float) + SH .json: 100 commands) through one worker vs 100 bake processes, one after the
 other both ways.
 
+Server rows (`bake server`, docs/server.md): the same jobs as whole `bake` processes that are
+thin clients of one server (BAKE_SERVER=require, a private BAKE_SERVER_DIR) beside the in-process
+ones (BAKE_SERVER=off: every other bake row), the client's overhead (`python -c pass`, `import
+bake.client`, `bake --version` through the server), and the 50-asset build as 100 client processes.
+
 Times are the best of RUNS wall-clock runs (the load of the other engineers on the 2 shared cores
 disturbs medians more than minima); the CPU time (user + sys of the child) is printed beside the
 process rows. The load average is printed before and after. Ratios: py360convert's time over

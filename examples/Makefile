@@ -30,3 +30,11 @@ ci:
 
 clean:
 	rm -rf $(OUT)
+
+# The same build through a warm `bake server` (docs/server.md): the command lines do not change,
+# each `bake` becomes a thin client of one warm process (warp and the kernels loaded once);
+# `make server` starts it, builds in parallel, and stops it.
+.PHONY: server
+server:
+	$(BAKE) server start --idle-timeout 300
+	$(MAKE) all -j2; status=$$?; $(BAKE) server stop; exit $$status

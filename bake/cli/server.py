@@ -149,7 +149,174 @@ def preload():
                     importlib.import_module(info.name)
                 except Exception as exc:  # noqa: BLE001 - a module that fails here fails in the request too
                     print(f"bake server: preload {info.name}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        for name in third_party_imports():
+            try:
+                importlib.import_module(name)
+            except Exception as exc:  # noqa: BLE001 - optional extras that are not installed, ...
+                print(f"bake server: preload {name}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        install_recorders()
     return rec.read
+
+
+# Imported by bake inside functions but not preloaded: the optional Dask extra (its import is
+# heavy and a batch on a cluster is no per-asset call), matplotlib (the report's plots: its import
+# reads its configuration and may write a font cache below HOME), the optional denoiser.
+NOT_PRELOADED = ("dask", "distributed", "matplotlib", "pyoidn")
+
+
+def third_party_imports():
+    """The modules outside bake and the standard library that bake's sources import anywhere
+    (inside functions too: OpenImageIO, scipy, zstandard, ...), read from the sources (ast), that
+    are installed; so that a request does not import them (OpenImageIO alone is ~60 ms)."""
+    import ast
+    import importlib.util
+
+    names = set()
+    for root in code_roots():
+        for folder, dirs, files in os.walk(root):
+            dirs[:] = [d for d in dirs if d != "__pycache__"]
+            for f in files:
+                if not f.endswith(".py"):
+                    continue
+                try:
+                    with open(os.path.join(folder, f), "rb") as fh:
+                        tree = ast.parse(fh.read())
+                except (OSError, SyntaxError, ValueError):
+                    continue
+                for node in ast.walk(tree):
+                    if isinstance(node, ast.Import):
+                        names.update(a.name for a in node.names)
+                    elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                        names.add(node.module)
+    out = []
+    for n in sorted(names):
+        top = n.split(".")[0]
+        if top == "bake" or top in sys.stdlib_module_names or any(n == x or n.startswith(x + ".")
+                                                                   for x in NOT_PRELOADED):
+            continue
+        try:
+            if importlib.util.find_spec(top) is None:
+                continue
+        except (ImportError, ValueError):
+            continue
+        out.append(n)
+    return out
+
+
+# ------------------------------------------------------------------------------ kernel warm-up
+# Kernels are built by factories per layout, lobe or basis (the make_* functions of bake.kernels
+# modules, memoized there), and warp hashes and loads a module on its first launch: 0.1-0.25 s
+# of a request's CPU. The parent cannot run commands (side effects, threads), so a request's
+# process reports which factories it called and which module-level kernels it loaded, and the
+# parent then makes the same calls and loads the same modules (from the kernel cache the request
+# just filled): later requests inherit them built and loaded.
+_made = []  # in a request's process: [module, factory, args, kwargs] of each factory call
+REPORT_BYTES = 32768  # at most this much of a report (a pipe holds 64 KiB: the child never blocks)
+
+
+def _simple(x):
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return True
+    if isinstance(x, (list, tuple)):
+        return all(_simple(v) for v in x)
+    if isinstance(x, dict):
+        return all(isinstance(k, str) and _simple(v) for k, v in x.items())
+    return False
+
+
+def _kernel_modules():
+    return [m for name, m in sorted(sys.modules.items()) if name.startswith("bake.kernels.") and m is not None]
+
+
+def install_recorders():
+    """Wrap every kernel factory (a function named make_* defined in a bake.kernels module) so
+    that its calls are recorded in _made."""
+    import functools
+
+    for mod in _kernel_modules():
+        for name, f in list(vars(mod).items()):
+            if not (name.startswith("make_") and callable(f) and getattr(f, "__module__", None) == mod.__name__):
+                continue
+
+            def recording(*args, __f=f, __where=(mod.__name__, name), **kwargs):
+                if _simple(args) and _simple(kwargs):
+                    _made.append([__where[0], __where[1], list(args), kwargs])
+                return __f(*args, **kwargs)
+
+            functools.update_wrapper(recording, f)
+            recording._bake_factory = f
+            setattr(mod, name, recording)
+
+
+def _global_kernels():
+    """{warp module name: module} of the module-level kernels of bake.kernels."""
+    from bake import runtime
+
+    wp = runtime.warp()
+    out = {}
+    for mod in _kernel_modules():
+        for v in vars(mod).values():
+            if isinstance(v, wp.Kernel):
+                out[v.module.name] = v.module
+    return out
+
+
+def _kernels_in(value, found, depth=0):
+    from bake import runtime
+
+    wp = runtime.warp()
+    if isinstance(value, wp.Kernel):
+        found.append(value)
+    elif depth < 4 and isinstance(value, (list, tuple)):
+        for v in value:
+            _kernels_in(v, found, depth + 1)
+    elif depth < 4 and isinstance(value, dict):
+        for v in value.values():
+            _kernels_in(v, found, depth + 1)
+    return found
+
+
+def report():
+    """What this request's process built: -> bytes for the parent (JSON, at most REPORT_BYTES)."""
+    loaded = sorted(name for name, m in _global_kernels().items() if m.execs)
+    calls, seen = [], set()
+    for c in _made:
+        key = json.dumps(c, sort_keys=True)
+        if key not in seen:
+            seen.add(key)
+            calls.append(c)
+    data = json.dumps({"calls": calls, "loaded": loaded}).encode()
+    return data if len(data) <= REPORT_BYTES else json.dumps({"calls": [], "loaded": loaded}).encode()[:REPORT_BYTES]
+
+
+def warm(doc, done):
+    """In the parent: make the factory calls and load the modules of a report not made before;
+    -> how many modules it loaded. `done`: the calls and modules already warmed."""
+    from bake import runtime
+
+    wp = runtime.warp()
+    modules = []
+    for c in doc.get("calls", []):
+        key = json.dumps(c, sort_keys=True)
+        if key in done or not (isinstance(c, list) and len(c) == 4):
+            continue
+        done.add(key)
+        mod = sys.modules.get(str(c[0]))
+        f = getattr(getattr(mod, str(c[1]), None), "_bake_factory", None)
+        if f is None:
+            continue
+        modules += [k.module for k in _kernels_in(f(*c[2], **c[3]), [])]
+    names = _global_kernels()
+    for n in doc.get("loaded", []):
+        if n in names and ("module:" + n) not in done:
+            done.add("module:" + n)
+            modules.append(names[n])
+    count = 0
+    for m in {id(m): m for m in modules}.values():
+        if not m.execs:
+            wp.load_module(m, device="cpu")
+            count += 1
+    return count
 
 
 # Read during the start-up but not kept in any state a command's result depends on: PATH (the
@@ -164,14 +331,17 @@ def fingerprint_keys(read, env):
 
 # ------------------------------------------------------------------------------ the server
 class Server:
-    def __init__(self, folder, idle_timeout, code, env_keys):
+    def __init__(self, folder, idle_timeout, code, env_keys, env0=None, env_set=None):
         self.folder, self.idle_timeout, self.code = folder, idle_timeout, code
         self.env_keys = env_keys
-        self.env = {k: os.environ.get(k) for k in env_keys}
+        env0 = dict(os.environ) if env0 is None else env0
+        self.env = {k: env0.get(k) for k in env_keys}
+        self.env_set = env_set or {}
         self.started = time.time()
         self.requests = self.refused = 0
         self.children = {}  # pid -> {"conn", "pidfd", "started"}
         self.stopping = None
+        self.warmed, self.warmed_modules = set(), 0
         self.last_active = time.monotonic()
         self.sel = selectors.DefaultSelector()
         self.own_fds = set()
@@ -364,10 +534,12 @@ class Server:
     def _fork(self, conn, doc, fds):
         sys.stdout.flush()
         sys.stderr.flush()
+        r, w = os.pipe()
         pid = os.fork()
         if pid == 0:
+            os.close(r)
             try:
-                code = _child(self, conn, doc, fds)
+                code = _child(self, conn, doc, fds, w)
             except BaseException as exc:  # noqa: BLE001 - never return into the server's loop
                 try:
                     os.write(2, f"error: bake server: internal error: {type(exc).__name__}: {exc} (a bug in bake "
@@ -378,12 +550,15 @@ class Server:
             os._exit(code)
         for fd in fds:
             os.close(fd)
+        os.close(w)
+        os.set_blocking(r, False)
+        self._own(r)
         self.requests += 1
         self.last_active = time.monotonic()
         conn.setblocking(False)
         pidfd = os.pidfd_open(pid)
         self._own(pidfd)
-        self.children[pid] = {"conn": conn, "pidfd": pidfd, "started": time.time(), "gone": False}
+        self.children[pid] = {"conn": conn, "pidfd": pidfd, "started": time.time(), "gone": False, "report": r}
         self.sel.register(pidfd, selectors.EVENT_READ, ("child", pid))
         self.sel.register(conn, selectors.EVENT_READ, ("conn", pid))
 
@@ -425,14 +600,46 @@ class Server:
             except OSError:
                 pass
         self._close(conn)
+        self._warm(child["report"])
         self.last_active = time.monotonic()
+
+    def _warm(self, fd):
+        """Read the reaped request's report and warm this process with it (see warm())."""
+        data = b""
+        try:
+            while len(data) <= REPORT_BYTES:
+                got = os.read(fd, 65536)
+                if not got:
+                    break
+                data += got
+        except OSError:
+            pass
+        finally:
+            self._disown(fd)
+            os.close(fd)
+        if not data or self.stopping is not None:
+            return
+        try:
+            t0 = time.perf_counter()
+            n = warm(json.loads(data.decode()), self.warmed)
+            if n:
+                self.warmed_modules += n
+                log(f"warmed {n} kernel module(s) in {time.perf_counter() - t0:.2f} s")
+        except Exception as exc:  # noqa: BLE001 - a warm-up that fails leaves the requests to load their kernels
+            log(f"warm-up failed: {type(exc).__name__}: {exc}")
+        import threading
+
+        if threading.active_count() != 1:
+            self.stop(f"a thread is running in the server after a warm-up ({threading.enumerate()}): "
+                      "forking it is not safe")
 
     def status(self):
         return {"ok": True, "pid": os.getpid(), "started": self.started, "uptime": time.time() - self.started,
                 "requests": self.requests, "refused": self.refused, "running": len(self.children),
                 "idle_timeout": self.idle_timeout, "exe": sys.executable, "package": proto.package_dir(),
                 "folder": self.folder, "code_changed": changed(self.code),
-                "rss_kib": _rss_kib(), "env_keys": self.env_keys}
+                "rss_kib": _rss_kib(), "env_keys": self.env_keys,
+                "warmed_modules": self.warmed_modules}
 
 
 def _signal(pid, signum):
@@ -454,7 +661,7 @@ def _rss_kib():
 
 
 # ------------------------------------------------------------------------------ the request's process
-def _child(server, conn, doc, fds):
+def _child(server, conn, doc, fds, report_fd):
     """Become the client's `bake` process and run its command line; -> exit status."""
     import io
     import threading
@@ -469,7 +676,7 @@ def _child(server, conn, doc, fds):
         pass
     keep = conn.fileno()
     for fd in list(server.own_fds):
-        if fd != keep:
+        if fd not in (keep, report_fd):
             try:
                 os.close(fd)
             except OSError:
@@ -485,6 +692,8 @@ def _child(server, conn, doc, fds):
             os.close(fd)
     os.environ.clear()
     os.environ.update({str(k): str(v) for k, v in doc["env"].items()})
+    for k, v in server.env_set.items():
+        os.environ.setdefault(k, v)
     time.tzset()
     os.umask(int(doc.get("umask", 0o022)))
     _limits(doc.get("rlimits") or {})
@@ -522,6 +731,10 @@ def _child(server, conn, doc, fds):
     try:
         proto.send_frame(conn, {"exit": code})
     except OSError:
+        pass
+    try:
+        os.write(report_fd, report())
+    except Exception:  # noqa: BLE001 - the report only warms the server; the request is done
         pass
     return code & 0xFF
 
@@ -612,9 +825,13 @@ def serve(folder, idle_timeout, ready_fd=None):
         return 0
     code = snapshot()  # before anything of bake beyond this module is imported
     t0 = time.perf_counter()
+    env0 = dict(os.environ)
     read = preload()
-    keys = fingerprint_keys(read, os.environ)
-    server = Server(folder, idle_timeout, code, keys)
+    keys = fingerprint_keys(read, env0)
+    # what the imports set in the environment (OpenImageIO sets OpenImageIO_ROOT): a process's
+    # own imports would set it too, so a request's process gets it on top of the client's
+    env_set = {k: v for k, v in os.environ.items() if env0.get(k) != v}
+    server = Server(folder, idle_timeout, code, keys, env0, env_set)
     server._own(lock)
     try:
         server.listen()

@@ -384,9 +384,9 @@ class Server:
         while True:
             if self.stopping is not None and not self.children:
                 break
-            timeout = None
+            timeout = 1.0  # a signal handled during select() (SIGTERM: stop) is seen within this
             if self.idle_timeout and not self.children and self.stopping is None:
-                timeout = max(0.0, self.last_active + self.idle_timeout - time.monotonic())
+                timeout = min(timeout, max(0.0, self.last_active + self.idle_timeout - time.monotonic()))
                 if timeout == 0.0:
                     self.stop(f"idle for {self.idle_timeout:g} s")
                     continue

@@ -428,6 +428,19 @@ def test_a_killed_server_falls_back_to_the_process(tmp_path):
         shutil.rmtree(env.folder, ignore_errors=True)
 
 
+def test_sigterm_stops_the_server_and_removes_its_socket(tmp_path):
+    env = Env(tmp_path)
+    try:
+        pid = env.start("--idle-timeout", "0")  # never idle out: only the signal can end it
+        os.kill(pid, signal.SIGTERM)
+        assert _wait_gone(pid, 30), "SIGTERM did not end the server"
+        assert not (env.folder / client.SOCKET).exists()
+        assert (env.folder / "server.log").read_text().strip().splitlines()[-1].endswith("stopped: signal SIGTERM")
+        assert (env.folder / "server.log").stat().st_mode & 0o077 == 0
+    finally:
+        env.close()
+
+
 def _copy_of_the_code(tmp_path):
     """bake/ with kernels/ inside it (as bake.kernels), importable through PYTHONPATH: each server
     of these tests runs a copy of the code taken when its test starts."""

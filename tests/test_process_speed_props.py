@@ -132,6 +132,23 @@ def test_file_pixels_half_is_openimageio_conversion(tmp_path):
         got.append(p.read_bytes())
     assert got[0] == got[1]
     assert file_pixels(img, "float") is img  # float32 stays as it is, no copy
+    assert file_pixels(img, "half", ".tif") is img  # OpenImageIO's TIFF writer stores float32
+
+
+def test_half_tiff_keeps_float32_pixels(tmp_path):
+    """A "half" TIFF is float32 of the float32 pixels in OpenImageIO's TIFF writer (measured):
+    write_envmap must not round them to half first."""
+    import OpenImageIO as oiio
+
+    from bake.writers.envmap import write_envmap
+
+    data = (np.random.default_rng(4).random((6, 16, 16, 3)) * 3 + 1e-3).astype(np.float32)
+    p = tmp_path / "c.tif"
+    write_envmap(str(p), EnvMap("cube", data), packing="hcross", fmt="rgba16f")
+    inp = oiio.ImageInput.open(str(p))
+    back = inp.read_image(format="float")
+    inp.close()
+    assert np.array_equal(back, cube.pack(data, "hcross"))
 
 
 @pytest.mark.parametrize("packing", cube.PACKINGS)
@@ -148,7 +165,7 @@ def test_row_bands_are_the_packed_cube(packing, dtype):
 
 
 @pytest.mark.parametrize("ext,fmt", [(".exr", None), (".exr", "rgba32f"), (".hdr", None), (".tif", None),
-                                     (".pfm", None)])
+                                     (".tif", "rgba16f"), (".pfm", None)])
 @pytest.mark.parametrize("packing", ["hcross", "vcross"])
 def test_banded_write_same_bytes(tmp_path, ext, fmt, packing):
     """write_envmap (row bands) writes the bytes of one write_image of the packed cube."""
@@ -160,7 +177,7 @@ def test_banded_write_same_bytes(tmp_path, ext, fmt, packing):
     a, b = tmp_path / f"a{ext}", tmp_path / f"b{ext}"
     write_envmap(str(a), EnvMap("cube", data), packing=packing, fmt=fmt)
     dtype = image_format(str(b), pixel_type(str(b), fmt))[1]
-    write_image(b, cube.pack(file_pixels(data, dtype), packing), dtype=dtype,
+    write_image(b, cube.pack(file_pixels(data, dtype, ext), packing), dtype=dtype,
                 attrs={"bake:layout": "cube", "bake:packing": packing})
     assert a.read_bytes() == b.read_bytes()
 

@@ -34,7 +34,7 @@ def write_envmap(path, env: EnvMap, packing=None, exposure=0.0, *, fmt=None, ove
     if Path(path).suffix.lower() in FLOAT_EXTS:
         # the file's pixel type before packing (a half cross is half the bytes of a float one),
         # and not checked again by write_image
-        data = file_pixels(data, image_format(path, dtype)[1])
+        data = file_pixels(data, image_format(path, dtype)[1], Path(path).suffix.lower())
         opts["checked"] = True
     attrs = {"bake:layout": env.layout}
     if env.layout == "cube":

@@ -178,15 +178,19 @@ def write_oiio(path, images, specs, *, mode="subimages", where=None):
         out.close()
 
 
-def file_pixels(pixels, dtype):
-    """Float pixels as the array handed to OpenImageIO for a float container of pixel type
-    `dtype`: float32, or for "half" float16 converted by numpy from float32 (the same bits as
+def file_pixels(pixels, dtype, ext=".exr"):
+    """Float pixels as the array handed to OpenImageIO for a float container `ext` of pixel type
+    `dtype`: float32; for a "half" .exr float16 converted by numpy from float32 (the same bits as
     OpenImageIO's own conversion, round to nearest even: every halfway value of the half range
     was compared, tests/test_process_speed_props.py), so OpenImageIO neither converts nor buffers
-    a converted copy (measured 0.31 instead of 0.41 CPU s for a 512 cube cross, zip; 0.22 instead of 0.30, piz). No copy
-    when `pixels` already has that type."""
-    data = np.asarray(pixels, dtype=np.float32)
-    return data.astype(np.float16) if dtype == "half" else data
+    a converted copy (measured 0.31 instead of 0.41 CPU s for a 512 cube cross, zip; 0.22 instead
+    of 0.30, piz). Only OpenEXR stores half: OpenImageIO's TIFF writer stores a "half" request as
+    float32 of the float32 pixels, so a .tif keeps float32 here. No copy when `pixels` already
+    has the returned type."""
+    if dtype == "half" and ext == ".exr":
+        x = np.asarray(pixels)
+        return x if x.dtype == np.float16 else np.asarray(x, dtype=np.float32).astype(np.float16)
+    return np.asarray(pixels, dtype=np.float32)
 
 
 def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None, srgb=True, overrange="error",
@@ -197,7 +201,7 @@ def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None
     (lookup tables). `overrange` is the range policy (module docstring); `checked=True` says
     `pixels` already came out of `fit_pixels` for this path and type (a float container's
     writer, e.g. write_envmap, checks the map before packing it), so they are not checked again.
-    float16 pixels for a "half" file are written as they are (file_pixels)."""
+    float16 pixels for a "half" .exr are written as they are (file_pixels)."""
     path = Path(path)
     ext = path.suffix.lower()
     if isinstance(pixels, RowBands):
@@ -209,7 +213,7 @@ def write_image(path, pixels, *, dtype=None, attrs=None, exposure=0.0, bits=None
     if not (checked and ext in FLOAT_EXTS):
         pixels = fit_pixels(path, pixels, dtype=dtype, srgb=srgb, bits=bits, overrange=overrange)
     if ext in FLOAT_EXTS:
-        data = pixels if pixels.dtype == np.float16 and dtype == "half" else file_pixels(pixels, dtype)
+        data = file_pixels(pixels, dtype, ext)
     else:
         data = pixels.astype(np.float64)
         data = tonemap_preview(data, exposure) if srgb else np.clip(data, 0.0, 1.0)
@@ -229,7 +233,7 @@ def _write_bands(path, bands, *, dtype, attrs, checked):
     _, dtype = image_format(path, dtype)
     if ext not in FLOAT_EXTS or not checked:
         raise ValueError(f"write_image: row bands are for checked float containers (got {ext}, checked={checked})")
-    if bands.dtype != (np.float16 if dtype == "half" else np.float32):
+    if bands.dtype != file_pixels(np.zeros((1, 1, 1), np.float32), dtype, ext).dtype:
         raise ValueError(f"write_image: {bands.dtype} row bands for {dtype} pixels (expected file_pixels' type)")
     h, w, c = bands.shape
     if ext == ".hdr" and c != 3:

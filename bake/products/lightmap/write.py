@@ -410,7 +410,7 @@ def _occlusion_entry(channels, ext, files, ao_distance):
 
 def _write_exr(path, pixels, channel_names, pixel_type, attrs):
     """One OpenEXR scanline file with named channels (bake.writers.image.image_spec: the pinned
-    date, zip compression), through the atomic temporary-then-rename of bake.fileio."""
+    date, the compression of its pixel type), through the atomic temporary-then-rename of bake.fileio."""
     from bake.fileio import atomic_path
     from bake.writers.image import image_spec, write_oiio
 

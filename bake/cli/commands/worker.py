@@ -54,6 +54,11 @@ _serving = False  # a request may not start another worker inside this one
 # has seen (click._compat's WeakKeyDictionary, whose value holds its key), so a new StringIO per
 # request would never be freed (measured: +14 MiB over 1000 `bake schema` requests).
 _captured = (io.StringIO(), io.StringIO())
+# glibc's malloc raises its mmap threshold as large blocks are freed, so a long-lived process keeps
+# the images of earlier requests in its heap; a fixed 1 MiB threshold hands every image-sized block
+# back to the system when it is freed (measured with the same setting through MALLOC_MMAP_THRESHOLD_=1048576:
+# a 2k -> 512 convert request peaked at 345 MiB RSS instead of 373, at the same CPU). M_MMAP_THRESHOLD is -3 in glibc's malloc.h.
+M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES = -3, 1 << 20
 
 
 class Malformed(Exception):
@@ -139,6 +144,17 @@ def response(request_id, code, output):
             + "\n").encode("ascii")
 
 
+def _release_freed_images():
+    """Fix glibc malloc's mmap threshold (above); a no-op where libc is not glibc."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+    except (OSError, AttributeError):
+        pass
+
+
 def serve(requests, responses):
     """Answer every line of the binary stream `requests` on `responses` until end of input;
     -> the worker's exit status."""
@@ -219,6 +235,7 @@ def command(persistent, args):
         cli.main(argv)  # one-shot: exactly `bake ARGV` (raises SystemExit with its status)
     from bake import runtime
 
+    _release_freed_images()
     runtime.preload()  # warp's import overlaps the wait for the first request
     _serving = True
     try:

@@ -296,7 +296,12 @@ def main():
     argv = list(sys.argv)
     mode = os.environ.get("BAKE_SERVER", "").strip().lower()
     if mode not in ("off", "0", "no", "false") and not any(a in NOT_FORWARDED for a in argv[1:]):
-        got = forward(argv)
+        try:
+            got = forward(argv)
+        except KeyboardInterrupt:  # Ctrl-C before the request was handed over: as bake's own handler
+            sys.stderr.write("error: interrupted\n")
+            _flush()
+            os._exit(130)
         if not isinstance(got, tuple):
             _flush()
             os._exit(got)

@@ -249,7 +249,8 @@ def forward(argv, folder=None):
                 os.fstat(fd)
         except OSError:
             return None, "a standard stream is closed"
-        cwd = os.open(".", os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        # O_PATH: a folder the user may enter but not list is still the request's working folder
+        cwd = os.open(".", getattr(os, "O_PATH", os.O_RDONLY) | getattr(os, "O_DIRECTORY", 0))
         try:
             send_frame(sock, request(argv), fds + [cwd])
         finally:

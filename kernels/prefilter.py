@@ -148,11 +148,43 @@ DITHER_LOD = wp.constant(0.6180339887498949)
 TAPS = ("trilinear", "bilinear")
 
 
+# Per-region sample counts (bake/products/specular/regions.py): the map is cut into regions of
+# 2^shift x 2^shift texels, cols x rows of them per face, region r = (face rows + y >> shift) cols
+# + x >> shift; a texel of region r reads samples[first + first[r] : first + first[r] + count[r]].
+# One count for the whole level is one region per face (shift 30) with the same run for each.
+@wp.struct
+class Regions:
+    first: wp.array(dtype=int)
+    count: wp.array(dtype=int)
+    shift: int
+    cols: int
+    rows: int
+
+
+def uniform_regions(faces: int, count: int):
+    """The Regions of a level with one count: every face reads samples[first : first + count]."""
+    r = Regions()
+    r.first = wp.zeros(faces, dtype=int, device="cpu")
+    r.count = wp.full(faces, count, dtype=int, device="cpu")
+    r.shift, r.cols, r.rows = 30, 1, 1
+    return r
+
+
+def region_table(first, count, shift: int, cols: int, rows: int):
+    """The Regions of per-region runs first[r], count[r] (relative to the launch's `first`)."""
+    r = Regions()
+    r.first = wp.array(first, dtype=int, device="cpu")
+    r.count = wp.array(count, dtype=int, device="cpu")
+    r.shift, r.cols, r.rows = int(shift), int(cols), int(rows)
+    return r
+
+
 def make_filtered(lobe: str, layout: str, taps: str = "bilinear", per_texel_lod: bool = False):
     """Filtered-importance-sampling prefilter of one output level, for a chain in `layout`.
 
     samples[k] = (l_x, l_y, l_z, lod0) in the tangent frame (z = n), weights[k] = w_k;
-    the kernel reads samples[first : first + count]. The chain holds the environment with its
+    a texel of region r reads samples[first + regions.first[r] : ... + regions.count[r]] (Regions:
+    one run for the whole level, or a count per face / tile of the map). The chain holds the environment with its
     brightest texels clamped; what was clamped off (`light_rad` = omega_j (L_j - L_clamped_j) at
     `light_dir`) is added exactly, as point lights through the lobe:
 
@@ -191,7 +223,7 @@ def make_filtered(lobe: str, layout: str, taps: str = "bilinear", per_texel_lod:
             samples: wp.array(dtype=wp.vec4),
             weights: wp.array(dtype=float),
             first: int,
-            count: int,
+            regions: Regions,
             light_dir: wp.array(dtype=wp.vec3),
             light_rad: wp.array(dtype=wp.vec3),
             tile_first: wp.array(dtype=int),
@@ -235,7 +267,10 @@ def make_filtered(lobe: str, layout: str, taps: str = "bilinear", per_texel_lod:
                 dlod = lod_density(n)
             acc = wp.vec3(0.0)
             wsum = float(0.0)
-            for k in range(first, first + count):
+            # the texel's region (a face, or a tile of the map) and its own run of the table
+            region = (f * regions.rows + (y >> regions.shift)) * regions.cols + (x >> regions.shift)
+            k0 = first + regions.first[region]
+            for k in range(k0, k0 + regions.count[region]):
                 s = samples[k]
                 d = s[0] * t + s[1] * b + s[2] * n
                 fuv = from_dir(d)

@@ -92,6 +92,77 @@ def test_cut_reads_fewer_lights_than_it_has():
     assert mean < 0.25 * k, f"{mean:.1f} lights a tile of {k}"
 
 
+def _cut_twin(tree, c, tr, w_lobe, peaked, eps):
+    """light_cut's rule per tile, by recursion from the top cells (the docstring of LIGHT_CUT_EPS):
+    a cell whose members are all below the tile's horizon is left out; else it is in the cut if it
+    is a single light or rho <= eps max(w_lobe, gap) (peaked; w_lobe alone otherwise), else its
+    children are visited."""
+    offsets = np.cumsum([0] + [len(lev["rho"]) for lev in tree])
+    children = [None] + [[np.flatnonzero(tree[m - 1]["parent"] == k) for k in range(len(tree[m]["rho"]))]
+                         for m in range(1, len(tree))]
+    out = []
+    for t in range(len(tr)):
+        def visit(m, k):
+            lev = tree[m]
+            theta = np.arccos(np.clip(np.sum(c[t] * lev["dir64"][k]), -1.0, 1.0))
+            gap = theta - tr[t] - lev["rho"][k]
+            if gap >= 0.5 * np.pi:
+                return
+            scale = max(w_lobe, max(gap, 0.0)) if peaked else w_lobe
+            if m == 0 or lev["rho"][k] <= eps * scale:
+                out.append((t, offsets[m] + k))
+                return
+            for j in children[m][k]:
+                visit(m - 1, j)
+
+        for k in range(len(tree[-1]["rho"])):
+            visit(len(tree) - 1, k)
+    out.sort()
+    return np.array(out, np.int64).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("peaked", [True, False])
+def test_cut_traversal_matches_its_twin(peaked):
+    """bake/products/specular/cut.py's dense level-by-level pass against the rule applied tile by
+    tile by recursion: the same (tile, cell) pairs, exactly (both make the same float64 decisions;
+    a borderline cell decided differently would show as a pair of difference)."""
+    from bake.products.specular.cut import cut_entries
+
+    env = fixtures(32, 24)
+    _, ldir, lrad, lidx = S.split_lights(env, max_lights=0, with_index=True)
+    tree = S.light_tree(lidx, ldir, lrad, 6, 32, 32, env.luma())
+    rng = np.random.default_rng(11)
+    c = rng.normal(size=(40, 3))
+    c /= np.linalg.norm(c, axis=1, keepdims=True)
+    tr = rng.uniform(0.01, 0.4, 40)
+    for w_lobe in (0.05, 0.3):
+        et, ee = cut_entries(tree, c, tr, w_lobe, peaked, S.LIGHT_CUT_EPS)
+        want = _cut_twin(tree, c, tr, w_lobe, peaked, S.LIGHT_CUT_EPS)
+        np.testing.assert_array_equal(np.stack([et, ee], axis=1), want, err_msg=f"w_lobe {w_lobe}")
+
+
+def test_cut_of_a_whole_sphere_tile_is_finite():
+    """A 2x2 octahedral level is one tile whose four texels sit symmetrically on the equator: their
+    directions sum to 0, so the tile has no centre (it had NaN: every light dropped, the level of
+    empty_warehouse_01_1k's octahedral chain 111 % off). It keeps every cell above any texel's
+    horizon, and its light sums match every light's within the cut's bound."""
+    data = np.full((1, 64, 64, 3), 0.5, np.float32)
+    at = np.random.default_rng(2).choice(64 * 64, size=100, replace=False)
+    data.reshape(-1, 3)[at] = 1.0e4
+    octa = EnvMap("octahedral", data)
+    _, ldir, lrad, lidx = S.split_lights(octa, max_lights=0, with_index=True)
+    assert len(ldir) > S.MAX_LIGHTS
+    tree = S.light_tree(lidx, ldir, lrad, 1, 64, 64, octa.luma())
+    d, r, first, count, shift, tw, th = S.light_cut(tree, "octahedral", 2, 2, S.lobe_half_width("ggx", 1.0), True)
+    assert np.all(np.isfinite(d)) and count[0] > 0
+    n = directions("octahedral", 2, 2).astype(np.float64).reshape(-1, 3)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    luma = octa.luma()
+    flat = ref.lobe("ggx", n @ ldir.astype(np.float64).T, 1.0) @ (lrad.astype(np.float64) @ luma)
+    cut = ref.lobe("ggx", n @ d.astype(np.float64).T, 1.0) @ (r.astype(np.float64) @ luma)
+    assert np.all(np.abs(cut - flat) <= CUT_RTOL * flat), f"cut {cut} every light {flat}"
+
+
 def test_tree_keeps_power_and_parents():
     env = lamps(32, 300)
     _, ldir, lrad, lidx = S.split_lights(env, max_lights=0, with_index=True)

@@ -69,7 +69,7 @@ def _parse_rotation(text):
                  samples={"type": click.IntRange(min=1),
                           "help": "Base samples per texel S: a level of roughness r gets S * 2^(8 r - 2) (GGX; "
                                   "2^(8 r - 1) for charlie and lambert); overrides --quality."})
-@product_options("specular", "max_error")
+@product_options("specular", "max_error", "regions")
 @click.option("--min-size", type=click.IntRange(min=1), default=None,
               help="Smallest mip's face width [default: 1, or the target's, e.g. 16 for glTF].")
 @click.option("--mapping", type=click.Choice(tuple(spec.MAPPINGS)), default=None,
@@ -91,7 +91,7 @@ def _parse_rotation(text):
 @click.option("--threads", type=click.IntRange(min=1), default=None, help="Kernel threads (default: $BAKE_THREADS or all cores).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was done as JSON.")
 @input_options
-def command(src, out, size, layout, lobe, quality, samples, max_error, min_size, mapping, target, fmt, bc6h, zstd, dds_header,
+def command(src, out, size, layout, lobe, quality, samples, max_error, regions, min_size, mapping, target, fmt, bc6h, zstd, dds_header,
             overrange,
             intensity, rotation, packing, threads, as_json, from_layout, nonfinite, colorspace, working_space):
     """Prefilter IN into a specular chain (one mip per roughness) and write it to OUT.
@@ -116,7 +116,7 @@ def command(src, out, size, layout, lobe, quality, samples, max_error, min_size,
     t1 = time.perf_counter()
     product = get("specular")
     arrays, meta, _ = product.build({"size": size, "layout": layout, "lobe": lobe, "quality": quality, "samples": samples,
-                                     "max_error": max_error, "min_size": plan.min_size, "mapping": plan.mapping, "first_mip": 0,
+                                     "max_error": max_error, "regions": regions, "min_size": plan.min_size, "mapping": plan.mapping, "first_mip": 0,
                                      "threads": threads}, env)
     t2 = time.perf_counter()
     files = product.write(out, arrays, meta, {"target": target, "texel_format": fmt, "bc6h": bc6h, "zstd": zstd,

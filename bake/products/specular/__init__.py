@@ -55,6 +55,9 @@ from bake import layouts, runtime
 from bake.brdf import charlie_lobe_nv, ggx_d, ggx_dcos_cos2, ggx_lobe_nv, hammersley, radical_inverse_2, roughness_to_alpha  # noqa: F401
 from bake.envmap import EnvMap
 from bake.errors import BakeError, ConfigError
+from bake.products.specular.cut import cut_entries
+from bake.products.specular.regions import (REGION_MODES, allocate, level_tables, region_grid, region_parts,
+                                            region_texels, use_regions)
 
 LOBES = ("ggx", "charlie", "lambert")
 LAYOUTS = ("cube", "octahedral")
@@ -637,7 +640,8 @@ def light_tree(index, ldir, lrad, faces, h, w, luma):
 def light_cut(tree, layout, h, w, w_lobe, peaked, eps=None, shift=LIGHT_TILE_SHIFT):
     """The per-tile light lists of an output level (faces, h, w): (directions (E, 3) float32,
     radiance x omega (E, 3) float32, tile_first (T,), tile_count (T,), shift, tiles_w, tiles_h),
-    tiles of 2^shift texels square, face-major. See LIGHT_CUT_EPS (eps None: that)."""
+    tiles of 2^shift texels square, face-major. See LIGHT_CUT_EPS (eps None: that). The
+    traversal: bake/products/specular/cut.py."""
     eps = LIGHT_CUT_EPS if eps is None else eps
     faces = layouts.get(layout).faces
     tw, th = -(-w >> shift) if w > (1 << shift) else 1, -(-h >> shift) if h > (1 << shift) else 1
@@ -652,7 +656,11 @@ def light_cut(tree, layout, h, w, w_lobe, peaked, eps=None, shift=LIGHT_TILE_SHI
     nt = faces * th * tw
     c = np.zeros((nt, 3))
     np.add.at(c, tile, d.reshape(-1, 3))
-    c /= np.linalg.norm(c, axis=1, keepdims=True)
+    cn = np.linalg.norm(c, axis=1, keepdims=True)
+    # a tile whose texel directions sum to ~0 (the whole 2x2 octahedral map: its four texels sit
+    # symmetrically on the equator) has no centre: any axis, and a radius of pi (every cell kept)
+    whole = cn[:, 0] < 1e-6
+    c = np.where(whole[:, None], np.array([0.0, 1.0, 0.0]), c / np.where(whole[:, None], 1.0, cn))
     # the tile's radius: its farthest texel centre plus a texel's diagonal in angle, at most
     # 2 sqrt(2) / w (a cube face spans 2 in its plane and at least 2 / w per texel in angle at its
     # centre; an octahedral texel is no wider): conservative, so no member is cut too coarsely
@@ -660,36 +668,8 @@ def light_cut(tree, layout, h, w, w_lobe, peaked, eps=None, shift=LIGHT_TILE_SHI
     tr = np.zeros(nt)
     np.maximum.at(tr, tile, np.arccos(np.clip(np.sum(d.reshape(-1, 3) * c[tile], axis=1), -1.0, 1.0)))
     tr += half
-    out_t, out_e = [], []
-    offsets = np.cumsum([0] + [len(lev["rho"]) for lev in tree])
-    top = len(tree) - 1
-    pt = np.repeat(np.arange(nt), len(tree[top]["rho"]))
-    pc = np.tile(np.arange(len(tree[top]["rho"])), nt)
-    for m in range(top, -1, -1):
-        lev = tree[m]
-        theta = np.arccos(np.clip(np.sum(c[pt] * lev["dir64"][pc], axis=1), -1.0, 1.0))
-        gap = theta - tr[pt] - lev["rho"][pc]
-        keep = gap < 0.5 * np.pi  # else every member is below every texel's horizon: exactly 0
-        pt, pc, gap = pt[keep], pc[keep], gap[keep]
-        scale = np.maximum(w_lobe, np.maximum(gap, 0.0)) if peaked else w_lobe
-        ok = (lev["rho"][pc] <= eps * scale) | (m == 0)
-        out_t.append(pt[ok])
-        out_e.append(offsets[m] + pc[ok])
-        if m == 0:
-            break
-        pt, pc = pt[~ok], pc[~ok]
-        # expand to the children at m - 1 (cells whose parent is pc)
-        child = tree[m - 1]["parent"]
-        order = np.argsort(child, kind="stable")
-        start = np.searchsorted(child[order], np.arange(len(lev["rho"])))
-        count = np.bincount(child, minlength=len(lev["rho"]))
-        n = count[pc]
-        rep = np.repeat(np.arange(len(pc)), n)
-        k = np.arange(rep.size) - np.repeat(np.cumsum(n) - n, n)
-        pt, pc = pt[rep], order[start[pc][rep] + k]
-    et, ee = np.concatenate(out_t), np.concatenate(out_e)
-    o = np.lexsort((ee, et))
-    et, ee = et[o], ee[o]
+    tr[whole] = np.pi
+    et, ee = cut_entries(tree, c, tr, w_lobe, peaked, eps)
     alld = np.concatenate([lev["dir"] for lev in tree])
     allr = np.concatenate([lev["rad"] for lev in tree])
     count = np.bincount(et, minlength=nt)
@@ -717,6 +697,8 @@ class SpecularChain:
     error: list = None
     max_error: float = None  # the --max-error target the counts were chosen for (None: the preset's)
     error_parts: list = None  # per sampled level {"noise", "blur"} (the replica and probe terms), else None
+    # --regions face: {level: samples per texel of each region (regions.py)} for the split levels
+    region_samples: dict = None
     seconds: dict = field(default_factory=dict)
 
     def arrays(self):
@@ -737,6 +719,8 @@ class SpecularChain:
             "error": self.error,
             "error_parts": self.error_parts,
             "max_error": self.max_error,
+            # only when a level was split: a chain with one count per level keeps its metadata
+            **({"region_samples": {str(k): v for k, v in self.region_samples.items()}} if self.region_samples else {}),
         }
 
 
@@ -787,6 +771,7 @@ def prefilter(
     threads: int = None,
     taps: str = None,
     max_error: float = None,
+    regions: str = "level",
 ) -> SpecularChain:
     """The prefiltered chain of `env` in `layout` with face width `size`, largest level first."""
     from bake.gates import budget
@@ -796,7 +781,7 @@ def prefilter(
                                  per_texel=budget.PER_SPECULAR_TEXEL)
     wp = runtime.warp()
     from bake.resample.chain import build_chain
-    from bake.kernels.prefilter import make_exact, make_filtered
+    from bake.kernels.prefilter import make_exact, make_filtered, region_table, uniform_regions
     from bake.resample import resample
 
     if layout not in LAYOUTS:
@@ -805,6 +790,8 @@ def prefilter(
         raise ConfigError("--lobe", f"unknown lobe {lobe!r} (expected one of {', '.join(LOBES)})")
     if quality not in QUALITY:
         raise ConfigError("--quality", f"unknown quality {quality!r} (expected one of {', '.join(QUALITY)})")
+    if regions not in REGION_MODES:
+        raise ConfigError("--regions", f"unknown mode {regions!r} (expected one of {', '.join(REGION_MODES)})")
     if samples is not None and not 1 <= samples <= SAMPLES_MAX:
         raise ConfigError("--samples", f"{samples} samples (expected 1 .. {SAMPLES_MAX} per texel)")
     if max_error is not None and not (np.isfinite(max_error) and MAX_ERROR_MIN <= max_error <= MAX_ERROR_MAX):
@@ -909,20 +896,32 @@ def prefilter(
         return args, int(np.ceil(np.mean(count))), diff
 
     cuts = {}  # level -> its light arguments (the same for every pass and re-run)
+    # --regions face under --max-error: the levels with a count per region (regions.py), and
+    # after each run their per-region shares of the estimate
+    split = {}
+    if regions != "level" and max_error is not None:
+        for lev, p in enumerate(plan):
+            if isinstance(p, tuple):
+                h, w = lay.face_shape(sizes[lev])
+                n = lay.faces * h * w
+                if use_regions(n, len(replica_texels(n)), region_grid(layout, h, w)):
+                    split[lev] = True
 
     def run(levels_counts):
         """Filter the sampled levels {lev: S}, each with its replica pass: {lev: (radiance
         (faces, h, w, 3), e_noise)}. Every level and replica is one launch; they all run on one
         pool (runtime.launch_many), so the small, sample-heavy top levels overlap the large ones
         instead of idling a core after each."""
-        tables, firsts, first = [], {}, 0
+        tables, firsts, first, runs, tab_len = [], {}, 0, {}, {}
         for lev, n in levels_counts.items():
-            table, weight = sample_table(lobe, plan[lev][0], n, float(src.width * src.height), sampler, lod_bias)
+            # one count, or per-region counts (each region's run of the level's tables: regions.py)
+            table, weight, runs[lev] = level_tables(
+                lambda c, a=plan[lev][0]: sample_table(lobe, a, c, float(src.width * src.height), sampler, lod_bias), n)
             probe = table.copy()
             probe[:, 3] += BLUR_PROBE_LOD  # the blur probe's table: every sample's lod raised
             tables += [(table, weight), (probe, weight)]
-            firsts[lev] = first
-            first += 2 * n
+            firsts[lev], tab_len[lev] = first, len(table)
+            first += 2 * len(table)
         tab = wp.array(np.concatenate([t for t, _ in tables]), dtype=wp.vec4, device="cpu")
         # the down probes' table: the same samples at the same offsets, every lod BLUR_PROBE_DOWN lower
         down_tab = np.concatenate([t for t, _ in tables])
@@ -942,13 +941,19 @@ def prefilter(
             ch, lf_size, lf_start, lights_src = chain_for(use_lights)
             light_args, nl, diff = cuts[lev] if lev in cuts else cuts.setdefault(lev, lights_for(lev, lights_src))
             kernel = make_filtered(lobe, layout, taps or TAPS, per_texel_lod=alpha < PER_TEXEL_LOD_ALPHA)
-            args = [ch, lf_size, lf_start, tab, wts, firsts[lev], count, *light_args, float(alpha), float(inv_norm), w, h]
+            if runs[lev] is None:
+                regs = uniform_regions(lay.faces, count)
+            else:  # per-region counts: the launch's cost is their texel-weighted mean
+                grid = region_grid(layout, h, w)
+                regs = region_table(runs[lev], count, *grid[:3])
+                count = int(np.ceil(np.sum(count * region_texels(h, w, lay.faces, grid)) / n))
+            args = [ch, lf_size, lf_start, tab, wts, firsts[lev], regs, *light_args, float(alpha), float(inv_norm), w, h]
             launches.append((kernel, n, [*args, 0x5EED + lev, dummy_index, 0, out], count + nl))
             sub = wp.array(index, dtype=int, device="cpu")
             for j, rep in enumerate(reps):
                 launches.append((kernel, len(index), [*args, REPLICA_SEED + lev + 64 * j, sub, 1, rep], count + nl))
             # the blur probe: the output's own seed and samples, each read BLUR_PROBE_LOD coarser
-            args[5] = firsts[lev] + count  # (samples' first index)
+            args[5] = firsts[lev] + tab_len[lev]  # (samples' first index: past the level's tables)
             launches.append((kernel, len(index), [*args, 0x5EED + lev, sub, 1, blur], count + nl))
             # the down probes of a narrow lobe: the output's and the first replica's seed and
             # samples, each read BLUR_PROBE_DOWN finer (blur_bias)
@@ -988,6 +993,9 @@ def prefilter(
                                                       index, omega)
             res[lev] = (data, replica_noise(data, rep, index, omega), blur_bias(data, probe, index, omega, rep, down, rdown),
                         floor, spot_out is not None, cut)
+            if split.get(lev):  # the allocation's per-region shares of this run's estimate (regions.py)
+                split[lev] = region_parts(data, rep, probe, index, omega, region_grid(layout, h, w), h, w,
+                                          cut=None if diff is None else data.reshape(-1, 3)[index] - diff.numpy())
         return res
 
     out_levels, errors, parts, launches = [None] * len(sizes), [0.0] * len(sizes), [None] * len(sizes), []
@@ -1035,7 +1043,7 @@ def prefilter(
                 done[lev] = (n, data, noise, blur, floor, spot, cut)
                 e = level_error(noise, blur, floor, cut or 0.0)
                 # (a non-finite estimate -- NaN radiance -- buys no samples: the writer refuses it)
-                if bound is None or not np.isfinite(e) or e <= bound or n >= cap or attempt == MAX_ERROR_RERUNS:
+                if bound is None or not np.isfinite(e) or e <= bound or np.min(n) >= cap or attempt == MAX_ERROR_RERUNS:
                     continue
                 # The floor goes with the blur here (falling as x): what a pilot's spot check shows
                 # beyond its two terms is mostly blur the probe underestimates at coarse lods
@@ -1046,12 +1054,29 @@ def prefilter(
                 b2 = blur * blur + max(floor, cut or 0.0) ** 2
                 e2 = bound * bound
                 x = 2.0 * e2 / (noise * noise + np.sqrt(noise ** 4 + 4.0 * b2 * e2))
-                need = int(np.ceil(n / x * MAX_ERROR_MARGIN))
-                nxt[lev] = int(min(max(need, n + 1), cap))
+                need = int(np.ceil(n / x * MAX_ERROR_MARGIN)) if np.ndim(n) == 0 else 0
+                nxt[lev] = int(min(max(need, n + 1), cap)) if np.ndim(n) == 0 else None
+                if split.get(lev) is not None and split[lev] is not True:
+                    # a count per region (regions.py allocate): the same model region by region
+                    h, w = lay.face_shape(sizes[lev])
+                    grid = region_grid(layout, h, w)
+                    sh = split[lev]
+                    # (the floor with the blur's shares, the cut with its own: regions.region_parts)
+                    top = max(floor, cut or 0.0)
+                    rest = (sh["cut"] if sh["cut"] is not None and (cut or 0.0) > floor else sh["blur"]) * top * top
+                    nxt[lev] = allocate(np.broadcast_to(n, (grid[3],)), sh["noise"] * noise * noise,
+                                        sh["blur"] * blur * blur + rest,
+                                        region_texels(h, w, lay.faces, grid), bound, S_MIN, cap, MAX_ERROR_MARGIN)
             if not nxt:
                 break
             todo = nxt
+    region_counts = {}
     for lev, (n, data, noise, blur, floor, spot, cut) in (done.items() if sampled else ()):
+        if np.ndim(n):  # per-region counts: the level's samples per texel is their texel-weighted mean
+            h, w = lay.face_shape(sizes[lev])
+            t = region_texels(h, w, lay.faces, region_grid(layout, h, w))
+            region_counts[lev] = [int(c) for c in n]
+            n = int(round(float(np.sum(t * n) / np.sum(t))))
         counts[lev] = n
         out_levels[lev] = EnvMap(layout, data, dict(env.meta))
         errors[lev] = round(level_error(noise, blur, floor, cut or 0.0), 6)  # as recorded (meta, files, warning)
@@ -1080,6 +1105,7 @@ def prefilter(
         source_size=ws,
         error=[float(e) for e in errors],
         error_parts=parts,
+        region_samples=region_counts or None,
         max_error=max_error,
         seconds={
             "source": round(t1 - t0, 4),

@@ -33,6 +33,10 @@ class Specular(BaseProduct):
                                         "pass to reach it at least cost, at most the preset's cap; a level that cannot "
                                         "is logged as a warning with the estimate it reached. Default: the preset's "
                                         "bound as a guard (production 0.01, draft 0.03: only a level over it is re-run).")
+        regions: str = setting("level", choices=sp.REGION_MODES,
+                               help="With max_error: one sample count per level (level), or one per cube face / "
+                                    "octahedral tile from the pilot's per-region error (face: Neyman allocation; "
+                                    "fewer samples for the same error, docs/specular.md \"Per-region sample counts\").")
         min_size: int = setting(1, type="integer", minimum=1)
         mapping: str = setting("linear", choices=tuple(sp.MAPPINGS))
         first_mip: int = setting(0, type="integer", minimum=0, help="Drop the sharpest mips: bake levels first_mip.. "
@@ -88,7 +92,7 @@ class Specular(BaseProduct):
         # --threads` passes it, a config run leaves it to $BAKE_THREADS
         chain = sp.prefilter(env, full[k], layout=s["layout"], lobe=s["lobe"], quality=s["quality"], samples=s.get("samples"),
                              min_size=s["min_size"], mapping=s["mapping"], roughness=rough[k:] if k else None,
-                             threads=s.get("threads"), max_error=s.get("max_error"))
+                             threads=s.get("threads"), max_error=s.get("max_error"), regions=s.get("regions") or "level")
         # The input's radiance SH (L2) travels with the chain: an engine target without an
         # irradiance product still carries the SH that `bake specular OUT.ktx2` would give it.
         from bake.products.irradiance import sh_project
@@ -117,7 +121,8 @@ class Specular(BaseProduct):
         return sp.SpecularChain(layout=m["layout"], lobe=m["lobe"], mapping=m["mapping"], quality=m["quality"],
                                 levels=levels, roughness=m["roughness"], alpha=m["alpha"], samples=m["samples"],
                                 source_size=m["source_size"], error=m.get("error"), max_error=m.get("max_error"),
-                                error_parts=m.get("error_parts"))
+                                error_parts=m.get("error_parts"),
+                                region_samples={int(k): v for k, v in m["region_samples"].items()} if m.get("region_samples") else None)
 
     def write(self, out, arrays, meta, ws, source_label=None):
         """Every container of bake/products/specular/write.py by OUT's extension. `ws`: overrange,

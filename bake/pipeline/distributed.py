@@ -515,11 +515,21 @@ def start_forkserver():
 
 
 def remove_forkserver_folder():
-    """The forkserver's socket folder (pymp-* in the temporary folder): bake exits without the
-    atexit hook that would remove it. No more workers can be forked after this."""
-    from multiprocessing import util
+    """Stop the forkserver and remove its socket folder (pymp-* in the temporary folder): bake
+    exits without the atexit hook that would remove it. A later batch in the same process (`bake
+    worker`) starts a new forkserver in a new folder: multiprocessing forgets the old one here as
+    its own exit hook would (that hook cancelled: the folder is gone)."""
+    from multiprocessing import forkserver, process, util
 
-    shutil.rmtree(util.get_temp_dir(), ignore_errors=True)
+    with contextlib.suppress(Exception):
+        forkserver._forkserver._stop()  # its workers are gone; it exits when told, the socket unlinked
+    folder = util.get_temp_dir()
+    shutil.rmtree(folder, ignore_errors=True)
+    with contextlib.suppress(Exception):
+        for fin in list(util._finalizer_registry.values()):
+            if getattr(fin, "_args", None) == (shutil.rmtree, folder):
+                fin.cancel()
+        process.current_process()._config["tempdir"] = None
 
 
 def _own_preload():

@@ -402,3 +402,28 @@ def test_node_memory_follows_the_sizes():
     for name in ("source:sky", "spec", "write:spec"):
         assert node_memory(cfg2, n2, n2[name]) > node_memory(cfg, n, n[name])
     assert node_memory(cfg2, n2, n2["dfg"]) == node_memory(cfg, n, n["dfg"])  # it reads no environment
+
+
+@pytest.mark.slow
+def test_two_cluster_batches_in_one_process(work, local, tmp_path):
+    """Two `bake batch --cluster local:2` in one long-lived process (as `bake worker` runs them):
+    the first stops its forkserver and removes its socket folder, the second starts a new one;
+    both equal the local pool, and TMPDIR is empty after each and at exit (no hook complaining
+    about a folder already removed)."""
+    pytest.importorskip("distributed")
+    tmpdir = tmp_path / "tmpdir"
+    tmpdir.mkdir()
+    r = work["root"]
+    code = ("import os, sys\nif __name__ == '__main__':\n    from bake.cli.commands.batch import command\n"
+            "    for i in range(2):\n"
+            f"        command.main(['--envs', {str(r / 'envs')!r}, '--config', {str(r / 'c.toml')!r}, '--out', "
+            f"{str(tmp_path)!r} + f'/out{{i}}', '--cache-dir', {str(tmp_path)!r} + f'/c{{i}}', '-q', '--cluster', "
+            "'local:2'], standalone_mode=False)\n"
+            "        print('tmp', i, sorted(os.listdir(os.environ['TMPDIR'])), flush=True)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       env={**work["env"], "TMPDIR": str(tmpdir)}, cwd=r)
+    assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr
+    assert [ln for ln in p.stdout.splitlines() if ln.startswith("tmp")] == ["tmp 0 []", "tmp 1 []"], p.stdout
+    for i in range(2):
+        assert_same_as_local(local, tmp_path / f"out{i}")
+    assert list(tmpdir.iterdir()) == []

@@ -95,3 +95,16 @@ def timed_bake(build, s, env, reps):
 
     secs, _ = best_of(once, reps)
     return secs, best["baked"]
+
+
+def fmt_number(x, digits=3):
+    """A number for the report's tables: 3 significant digits, exponent form outside [1e-2, 1e4)."""
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        if x == 0.0:
+            return "0"
+        if abs(x) >= 1e-2 and abs(x) < 1e4:
+            return f"{x:.{digits}g}"
+        return f"{x:.{digits - 1}e}"
+    return str(x)

@@ -1,16 +1,6 @@
 """report.md: the report's numbers as Markdown tables, with the figures beside them."""
 
-
-def _fmt(x, digits=3):
-    if x is None:
-        return "-"
-    if isinstance(x, float):
-        if x == 0.0:
-            return "0"
-        if abs(x) >= 1e-2 and abs(x) < 1e4:
-            return f"{x:.{digits}g}"
-        return f"{x:.{digits - 1}e}"
-    return str(x)
+from bake.analysis.report.common import fmt_number as _fmt
 
 
 def _cell(text):

@@ -44,7 +44,7 @@ import os
 import numpy as np
 
 from bake.products import specular as S
-from bake.analysis.report.common import REPEATS, best_of, pareto, setting
+from bake.analysis.report.common import best_of, pareto, setting
 
 CLASSES = ("sky", "sun", "interior")
 CLASS_CUBE = 64
@@ -282,12 +282,12 @@ def measure(envs, labels, size, draw, say):
 def markdown(sec):
     if not sec.get("available"):
         return [f"Not in this report: {sec.get('reason')}.", ""]
-    from bake.analysis.report.markdown import _fmt
+    from bake.analysis.report.common import fmt_number as _fmt
 
     out = [f"- error: {sec['error_metric']}", f"- time: {sec['time']}", f"- class rule: {sec['rule']}",
            "- points: explicit sample counts S (per level S * 2^(8 r - 2)), without the production preset's bound "
            "(its re-runs of a level estimated over 1 %: bench/bench_specular.py's per-class section runs the preset)",
-           f"- methods: " + "; ".join(f"**{k}**{' (chosen)' if k == sec['chosen'] else ''}: {v}"
+           "- methods: " + "; ".join(f"**{k}**{' (chosen)' if k == sec['chosen'] else ''}: {v}"
                                      for k, v in sec["methods"].items()), "",
            "| environment | origin | bright texels | power share | concentration R | class |",
            "|---|---|---:|---:|---:|---|"]

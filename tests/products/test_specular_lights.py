@@ -265,7 +265,8 @@ def test_ten_thousand_lamps_stay_finite(lobe):
     """10^4 lamps of ~1e3 x the sky (2.5 % of a 256 cube's texels, every one a light: the
     fixed-point threshold and the cut at 10^4 lights): finite, positive, the sphere's mean kept.
     Charlie at 2500 lamps in a 128 cube: its cut has no distance term, so at 10^4 its tiles read
-    nearly every light above their horizon (27 s here)."""
+    nearly every light above their horizon (~4800 of 10^4; 14 kernel CPU-s for the 128 chain at
+    load 3, bench/bench_light_cut.py)."""
     n, size = (2500, 128) if lobe == "charlie" else (10000, 256)
     env = lamps(size, n)
     chain = S.prefilter(env, size // 2, lobe=lobe, quality="draft", min_size=8)

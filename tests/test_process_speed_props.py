@@ -193,11 +193,13 @@ def _images_held(h, w, to_faces, size):
     return h * w * 12 + chain + to_faces * size * size * 12
 
 
-@pytest.mark.parametrize("out,to", [("o.hdr", "hcross"), ("o.exr", "hcross"), ("o.exr", "cube")])
+@pytest.mark.parametrize("out,to", [("o.hdr", "hcross"), ("o.exr", "hcross"), ("o.exr", "cube"), ("o.ktx2", "cube"),
+                                    ("o.dds", "cube"), ("o.ktx2 rgba32f", "cube"), ("o.ktx2 bc6h", "cube")])
 def test_convert_peak_within_twice_the_images(tmp_path, out, to):
     """tracemalloc's peak (numpy and warp's numpy-backed arrays report to it) of one warm
     in-process `bake convert` of a 1024x512 lat-long -> 256 cube stays within 2x the images it
-    holds (input + chain + output). Measured: ~1.1x (docs/worker.md)."""
+    holds (input + chain + output). Measured: ~1.1x; .ktx2 / .dds 1.1-1.9x since the packers
+    no longer widen a level to float64 (2.2-2.5x before; docs/worker.md)."""
     import OpenImageIO as oiio
 
     from bake.cli import main as bake_main
@@ -209,7 +211,8 @@ def test_convert_peak_within_twice_the_images(tmp_path, out, to):
     o = oiio.ImageOutput.create(str(src))
     assert o.open(str(src), oiio.ImageSpec(w, h, 3, "float")) and o.write_image(pix)
     o.close()
-    argv = ["convert", str(src), str(tmp_path / out), "--to", to, "--size", str(size)]
+    out, *fmt = out.split()
+    argv = ["convert", str(src), str(tmp_path / out), "--to", to, "--size", str(size)] + [a for f in fmt for a in ("--format", f)]
 
     def run():
         buf = io.StringIO()

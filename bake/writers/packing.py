@@ -217,6 +217,32 @@ def apply_range_policy(x, fmt, *, overrange="error", where=None):
                       dtype=np.float64)
 
 
+def _float(x):
+    """`x` as a float array in its own precision when it is float32 or float64 (no copy), else
+    float64. Every bound of FORMATS is a float32 value, so the range policy decides the same on
+    a float32 array as on its (exact) float64 widening."""
+    x = np.asarray(x)
+    return x if x.dtype in (np.float32, np.float64) else x.astype(np.float64)
+
+
+def _in_range(x, fmt):
+    """True when every value of `x` (..., C) is inside `fmt`'s range (fit_range's first test:
+    one whole-array min/max, NaN fails it), i.e. fit_range would return it untouched."""
+    if x.size == 0 or x.dtype.kind != "f":
+        return True
+    lo, hi = _bounds(fmt, x.shape[-1])
+    gmn, gmx = x.min(), x.max()
+    return bool(not np.isnan(gmn) and gmn >= lo.max() and gmx <= hi.min())
+
+
+def _clip(x, fmt):
+    """`x` clamped to `fmt`'s range in x's own dtype: the bounds are float32 values, so this is
+    the float64 clip's result, without the float64 copy."""
+    c = x.shape[-1]
+    lo, hi = _bounds(fmt, c)
+    return np.clip(x, lo.astype(x.dtype), hi.astype(x.dtype))
+
+
 # ------------------------------------------------------------------------------ scalar codecs
 
 def _round_half_even(x):
@@ -308,16 +334,24 @@ def pack_texels(x, fmt, *, overrange="error", where=None, bc6h_profile=None):
     """(..., C) float array -> little-endian bytes in `fmt` (a name or TexelFormat), row-major.
     BC6H takes one (H, W, C) image and encodes it with `bc6h_profile` (bake.writers.bc6h)."""
     fmt = get_format(fmt, where) if isinstance(fmt, str) else fmt
-    x = fit_channels(np.asarray(x), fmt, where)
-    x = apply_range_policy(x, fmt, overrange=overrange, where=where)
-    if fmt.name in ("rgba16f", "rg16f"):
-        out = float_to_half_bits(x).astype("<u2")
-    elif fmt.name in ("rgba32f", "rg32f"):
-        out = x.astype("<f4")
-    elif fmt.name == "b10g11r11":
-        out = pack_b10g11r11(x).astype("<u4")
-    elif fmt.name == "e5b9g9r9":
-        out = pack_e5b9g9r9(x).astype("<u4")
+    x = _float(x)
+    alpha = fmt.channels == 4 and x.shape[-1] == 3  # alpha 1 is added by the packer, not by a copy
+    if not alpha:
+        x = fit_channels(x, fmt, where)
+    # In x's own precision (float32 from check_levels): the bounds are float32 values, so the
+    # counts, errors and clamped values are those of a float64 copy (docs/worker.md, Memory).
+    x = fit_range(x, fmt, overrange=overrange, where=where)
+    if fmt.name in ("rgba16f", "rg16f", "rgba32f", "rg32f"):
+        # binary16: float32 -> float16 and float64 -> float16 are both correctly rounded (ties to
+        # even) and float32 -> float64 is exact, so converting x directly gives the bits of the
+        # old float64 route; binary32: float32 -> float64 -> float32 is the identity
+        dtype = "<f2" if fmt.name in ("rgba16f", "rg16f") else "<f4"
+        out = np.empty(x.shape[:-1] + (fmt.channels,), dtype)
+        out[..., : x.shape[-1]] = x
+        if alpha:
+            out[..., 3] = 1.0
+    elif fmt.name in ("b10g11r11", "e5b9g9r9"):
+        out = _pack_small_floats(x, pack_b10g11r11 if fmt.name == "b10g11r11" else pack_e5b9g9r9)
     elif fmt.name == "bc6h":  # a block format packs whole images
         from bake.writers import bc6h
 
@@ -328,6 +362,20 @@ def pack_texels(x, fmt, *, overrange="error", where=None, bc6h_profile=None):
     else:  # pragma: no cover - FORMATS and this switch are kept together
         raise FormatError(where, f"no packer for {fmt.name}")
     return np.ascontiguousarray(out).tobytes()
+
+
+PACK_BLOCK = 1 << 14  # texels the small-float packers widen to float64 at a time (0.4 MB, ~2 MB of temporaries)
+
+
+def _pack_small_floats(x, pack):
+    """(..., 3) in range -> "<u4" texels by `pack` (pack_b10g11r11 / pack_e5b9g9r9, which work in
+    float64), PACK_BLOCK texels at a time: each texel's bits depend on that texel only, so the
+    blocks give the bits of one whole-array call without a float64 copy of the level."""
+    flat = x.reshape(-1, x.shape[-1])
+    out = np.empty(flat.shape[0], "<u4")
+    for i in range(0, flat.shape[0], PACK_BLOCK):
+        out[i:i + PACK_BLOCK] = pack(flat[i:i + PACK_BLOCK].astype(np.float64))
+    return out.reshape(x.shape[:-1])
 
 
 # ------------------------------------------------------------------------------ level checks
@@ -383,18 +431,22 @@ def pack_levels(levels, fmt, *, overrange="error", where=None, bc6h_profile=None
     each level's faces in order; `bc6h_profile` picks its quality (default "basic")."""
     fmt = get_format(fmt, where) if isinstance(fmt, str) else fmt
     profile = check_bc6h_profile(fmt, bc6h_profile, where)
-    fitted = [fit_channels(lv, fmt, where) for lv in levels]
-    flat = np.concatenate([f.reshape(-1, fmt.channels) for f in fitted])
-    apply_range_policy(flat, fmt, overrange=overrange, where=where)  # raises or logs once
-    quiet = "clamp"  # already reported above; clamp again per level without a second log line
+    # RGB levels for an RGBA format stay RGB (the packer adds alpha 1, which every RGBA format
+    # holds): no 4-channel copy of the chain
+    assert all(lo <= 1.0 <= hi for lo, hi in zip(fmt.lo[3:], fmt.hi[3:]))
+    fitted = [_float(lv) if fmt.channels == 4 and np.shape(lv)[-1] == 3 else fit_channels(_float(lv), fmt, where)
+              for lv in levels]
+    if not all(_in_range(f, fmt) for f in fitted):
+        # counted over the whole chain: one error, or one log line. In the levels' own precision
+        # (float32): the bounds are float32 values, so the counts are those of a float64 copy.
+        c = min(f.shape[-1] for f in fitted)
+        flat = np.concatenate([f[..., :c].reshape(-1, c) for f in fitted])
+        fit_range(flat, fmt, overrange=overrange, where=where)  # raises or logs once
+        del flat
+        if overrange == "clamp":  # already reported above: clamp per level without a second log line
+            fitted = [_clip(f, fmt) for f in fitted]
     if fmt.block > 1:
         from bake.writers import bc6h
 
-        if overrange == quiet:
-            fitted = [np.clip(f, fmt.lo[: fmt.channels], fmt.hi[: fmt.channels]) for f in fitted]
         return bc6h.encode_levels(fitted, profile, where=where)
-    out = []
-    for f in fitted:
-        out.append(pack_texels(np.clip(f, fmt.lo[: fmt.channels], fmt.hi[: fmt.channels]) if overrange == quiet else f,
-                               fmt, overrange="error", where=where))
-    return out
+    return [pack_texels(f, fmt, overrange="error", where=where) for f in fitted]

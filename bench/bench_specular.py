@@ -6,6 +6,7 @@ exact convolution, plain (unfiltered) importance sampling at equal error, and th
                                    [--panorama NAME ...] [--reps 3] [--process-reps 5]
                                    [--ref-cache DIR] [--no-plain] [--no-process]
                                    [--class-panoramas NAME ...] [--only-classes]
+                                   [--class-methods NAME ...]
 
 Time: the full chain at --size from the panorama resampled to a --size cube (kernel seconds as
 `prefilter` reports them, the kernels' CPU seconds over all threads -- half of it is the kernel
@@ -40,6 +41,11 @@ one run, the two alternated within each repeat so they see the same load: kernel
 seconds (best of --reps) and the error per level of an --error-size chain against the exact
 reference (mean and worst level), with the ratios chosen / before. Both run in today's code, so
 both carry the error estimate's passes (0.31 -> 0.52-0.66 CPU-s of the 256 chain of before).
+--class-methods puts other methods side by side: chosen, before, or a name of the report's
+specular_classes.METHODS (its constants, with the preset's guard: quality="production"), e.g.
+--class-methods "8x mean" "cut eps 1/8" chosen; every method's kernel wall and CPU seconds are
+each the best of --reps, the methods' order rotating per repeat, the ratios against the last one
+listed.
 
 Process: `bake specular IN out.exr --size N` as a subprocess (the installed entry point of
 this interpreter), one warm-up then best of --process-reps, with the stages the command itself
@@ -205,6 +211,25 @@ def bench_lights(name, args):
         print(f"{label:>24} {k:9.3f} {c:8.3f} {w:7.3f} {cut_s:6.3f} {len(ldir):6d}  {est}", flush=True)
 
 
+def light_reads(big, ch):
+    """(M light evaluations of the output pass of levels 1.., M of the cut-error pass): with more
+    than S.MAX_LIGHTS lights, the light cut's entries per tile x the tile's texels, and the cut-
+    error pass's every light at each texel of the level's replica subset; else every light at
+    every texel and no cut-error pass. A load-free count of the lights' part of the kernel work
+    (the samples: ~12.5 M reads for the production 256 chain)."""
+    _, ldir, lrad, lidx = S.split_lights(big, max_lights=S.LIGHTS_CAP, with_index=True)
+    texels = [6 * lev.height * lev.width for lev in ch.levels[1:]]
+    if len(ldir) <= S.MAX_LIGHTS:
+        return sum(texels) * len(ldir) / 1e6, 0.0
+    tree = S.light_tree(lidx, ldir, lrad, 6, big.height, big.width, big.luma())
+    out = 0
+    for lev, a in zip(ch.levels[1:], ch.alpha[1:]):
+        *_, count, shift, tw, th = S.light_cut(tree, "cube", lev.height, lev.width, S.lobe_half_width("ggx", a), True)
+        side = min(1 << shift, lev.height)
+        out += int(count.sum()) * side * side
+    return out / 1e6, sum(len(S.replica_texels(n)) for n in texels) * len(ldir) / 1e6
+
+
 def bench_classes(args):
     import contextlib
 
@@ -219,13 +244,28 @@ def bench_classes(args):
         finally:
             S.LIGHTS_CAP, S.QUALITY_BOUND = old
 
-    methods = (("cut (chosen)", contextlib.nullcontext), ("cap 64 (before)", before))
-    print(f"\nper class: production {args.size} chain, the chosen light cut against the cap of 64 of before; "
-          f"kernel seconds best of {args.reps} (the two alternated), error of the {args.error_size} chain from a "
+    def named(name):  # a method of the report's per-class section (its constants), as the preset runs it
+        if name not in C.METHODS or C.METHODS[name][2]:
+            raise SystemExit(f"error: --class-methods: {name!r} (expected one of: chosen, before, "
+                             + ", ".join(k for k, v in C.METHODS.items() if not v[2]) + ")")
+
+        @contextlib.contextmanager
+        def ctx():
+            with C.method(name):
+                yield
+        return name, ctx
+
+    methods = [("cut (chosen)", contextlib.nullcontext) if m == "chosen" else ("cap 64 (before)", before)
+               if m == "before" else named(m) for m in args.class_methods]
+    last = methods[-1][0]
+    print(f"\nper class: production {args.size} chain, methods {', '.join(m for m, _ in methods)}; "
+          f"kernel seconds best of {args.reps} (alternated within each repeat), error of the {args.error_size} chain from a "
           f"{args.error_scale * args.error_size} source vs the exact reference, per level 1.. (%)")
+    print("reads M: light evaluations (millions) of the output pass + the cut-error pass (every light at the "
+          "replica subset), levels 1.. (light_reads)")
     print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"{'method':>16} {'kernel s':>9} {'cpu s':>7} {'mean %':>7} {'worst %':>7} "
-          f"{'lights':>6}  samples per level 1..; error per level 1.. (%)")
+          f"{'lights':>6} {'reads M':>11}  samples per level 1..; error per level 1.. (%)")
     for name in args.class_panoramas:
         if name.startswith("procedural:"):
             from bake.ingest import load as load_spec
@@ -241,30 +281,35 @@ def bench_classes(args):
         small = resample(env, "cube", args.error_scale * args.error_size)
         ref, secs = reference(name.replace(":", "_"), small, args.error_size, args.error_scale, args.ref_cache)
         best = {}
-        for _ in range(args.reps):
-            for label, ctx in methods:
+        for rep in range(args.reps):  # the order rotates per repeat: no method always runs first
+            for label, ctx in methods[rep % len(methods):] + methods[:rep % len(methods)]:
                 with ctx():
                     t = time.perf_counter()
                     ch = S.prefilter(big, args.size, quality="production")
                     wall = time.perf_counter() - t
                 k, c = ch.seconds["kernel"], ch.seconds["kernel_cpu"]
-                if label not in best or k < best[label]["kernel"]:
-                    best[label] = {"kernel": k, "cpu": c, "wall": wall, "samples": ch.samples[1:]}
+                r = best.setdefault(label, {"kernel": k, "cpu": c, "wall": wall, "samples": ch.samples[1:]})
+                r.update(kernel=min(k, r["kernel"]), cpu=min(c, r["cpu"]), wall=min(wall, r["wall"]))
         for label, ctx in methods:
             with ctx():
                 best[label]["err"] = errors(small, args.error_size, ref, quality="production")
                 best[label]["lights"] = len(S.split_lights(big, max_lights=S.LIGHTS_CAP)[1])
+                best[label]["reads"] = light_reads(big, S.prefilter(big, args.size, quality="draft"))
         print(f"{cls}: {name} (bright texels of a {C.CLASS_CUBE} cube: {b['count']}, power share {b['share']:.2f}, "
               f"concentration R {b['concentration']:.2f})")
         for label, _ in methods:
             r = best[label]
             print(f"{label:>16} {r['kernel']:9.3f} {r['cpu']:7.3f} {100 * np.mean(r['err']):7.3f} "
-                  f"{100 * max(r['err']):7.3f} {r['lights']:6d}  {' '.join(map(str, r['samples']))}; "
+                  f"{100 * max(r['err']):7.3f} {r['lights']:6d} {r['reads'][0]:5.1f}+{r['reads'][1]:<5.1f}  "
+                  f"{' '.join(map(str, r['samples']))}; "
                   f"{' '.join(f'{100 * x:.3f}' for x in r['err'])}", flush=True)
-        a, z = best["cut (chosen)"], best["cap 64 (before)"]
-        print(f"{'chosen / before':>16} {a['kernel'] / z['kernel']:8.2f}x {a['cpu'] / z['cpu']:6.2f}x "
-              f"{np.mean(a['err']) / np.mean(z['err']):6.2f}x {max(a['err']) / max(z['err']):6.2f}x"
-              f"  (reference {'computed in %.1f s' % secs if secs else 'from the cache'})", flush=True)
+        z = best[last]
+        for label, _ in methods[:-1]:  # ratios against the last method listed
+            a = best[label]
+            print(f"{label + ' / ' + last:>16} {a['kernel'] / z['kernel']:8.2f}x {a['cpu'] / z['cpu']:6.2f}x "
+                  f"{np.mean(a['err']) / np.mean(z['err']):6.2f}x {max(a['err']) / max(z['err']):6.2f}x", flush=True)
+        print(f"  (reference {'computed in %.1f s' % secs if secs else 'from the cache'}; load average "
+              f"{' '.join(f'{x:.2f}' for x in os.getloadavg())})", flush=True)
     print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
@@ -286,6 +331,10 @@ def main():
                     help="one panorama per class (sky, sun, interior) for the per-class section; none skips it; "
                          "procedural:... specs are read as such")
     ap.add_argument("--only-classes", action="store_true", help="run the per-class section alone")
+    ap.add_argument("--class-methods", nargs="+", default=["chosen", "before"],
+                    help="the per-class section's methods: chosen (the defaults), before (cap 64, no guard) or a "
+                         "method of bake.analysis.report.specular_classes.METHODS (its constants, the preset's "
+                         "guard kept); ratios are against the last one listed")
     args = ap.parse_args()
     if not os.path.exists(os.path.join(DATA, "venice_sunset_1k.hdr")) and "venice_sunset_1k.hdr" in args.class_panoramas:
         args.class_panoramas[args.class_panoramas.index("venice_sunset_1k.hdr")] = "procedural:sky:sun=0"

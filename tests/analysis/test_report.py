@@ -412,25 +412,29 @@ def test_specular_class_error_falls_with_samples(run):
 
 
 def test_chosen_method_is_near_the_front_at_the_production_count(run):
-    """No method but the 8x-mean threshold beats the chosen one at S = 96 by more than the
-    tolerances (FRONT_*). The 8x threshold does, in error, on the sun and the interior: it makes
-    the halo texels between 8x and 16x the mean lights too (docs/specular.md: kept at 16x because
-    8x changes the sun-only outputs); pinned here so the report's claim fails when it stops being
-    true. On the sky (no texel above 8x the mean) it is the chosen chain itself."""
-    from bake.analysis.report.specular_classes import beaten_by
+    """No method but the 8x-mean threshold (with the cut at eps 1/16 or 1/8) beats the chosen one
+    at S = 96 by more than the tolerances (FRONT_*). The 8x threshold does, in error, on the sun
+    and the interior: it makes the halo texels between 8x and 16x the mean lights too
+    (docs/specular.md: kept at 16x because in the production 256 chain it costs 1.2-1.4x the CPU,
+    its cut-error pass reading every light); pinned here so the report's claim fails when it stops
+    being true. On the sky (no texel above 8x the mean) it is the chosen chain itself."""
+    from bake.analysis.report.specular_classes import METHODS, beaten_by
 
+    low = {k for k, v in METHODS.items() if v[1].get("LIGHT_KAPPA") == 8.0}
+    assert low == {"8x mean", "8x mean eps 1/8"}
     _, rep, _ = run
     sec = _classes(rep)
     for c in sec["classes"]:
         prod = [s for s in c["settings"] if s["chosen"] and s["params"]["samples"] == 96]
         assert len(prod) == 1 and prod[0]["preset"] == "production"
         beaten = beaten_by(c["settings"], prod[0], FRONT_ERROR_TOL, FRONT_TIME_TOL)
-        assert not [s["id"] for s in beaten if s["params"]["method"] != "8x mean"], (c["class"], beaten)
-        low = [s for s in c["settings"] if s["params"]["method"] == "8x mean" and s["params"]["samples"] == 96][0]
-        if c["class"] == "sky":
-            assert low["same_as_chosen"]
-        else:
-            assert low["error"]["value"] < prod[0]["error"]["value"] / FRONT_ERROR_TOL, (c["class"], low, prod[0])
+        assert not [s["id"] for s in beaten if s["params"]["method"] not in low], (c["class"], beaten)
+        for m in low:
+            at = [s for s in c["settings"] if s["params"]["method"] == m and s["params"]["samples"] == 96][0]
+            if c["class"] == "sky":
+                assert at["same_as_chosen"], (m, at)
+            else:
+                assert at["error"]["value"] < prod[0]["error"]["value"] / FRONT_ERROR_TOL, (c["class"], m, at, prod[0])
 
 
 def test_class_rule_and_method_constants():
@@ -470,6 +474,13 @@ def test_class_rule_and_method_constants():
             raise RuntimeError
     with C.method("8x mean") as kw:
         assert S.LIGHT_KAPPA == 8.0 and kw == {}
+    with C.method("8x mean eps 1/8") as kw:
+        assert (S.LIGHT_KAPPA, S.LIGHT_CUT_EPS, S.LIGHTS_CAP) == (8.0, 0.125, 0) and kw == {}
+    # every light method states all three constants, so it does not follow the defaults; the
+    # chosen one states the defaults (what bake does)
+    for name, (_, consts, kw) in C.METHODS.items():
+        assert kw or set(consts) == {"LIGHTS_CAP", "LIGHT_CUT_EPS", "LIGHT_KAPPA"}, name
+    assert {k: getattr(S, k) for k in C.METHODS[C.CHOSEN][1]} == C.METHODS[C.CHOSEN][1]
     with C.method("plain IS") as kw:
         assert kw == {"lod_bias": -100.0, "lights": False}
     assert (S.LIGHTS_CAP, S.LIGHT_CUT_EPS, S.LIGHT_KAPPA) == old

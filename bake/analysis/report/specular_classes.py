@@ -10,11 +10,16 @@ preset bound: the points are the methods themselves, without the production guar
                method before issue 15
   cut eps 1/8  the cut with a coarser merge (LIGHT_CUT_EPS = 1/8)
   8x mean      the threshold at 8x the mean luminance (LIGHT_KAPPA = 8), with the cut
+  8x mean eps 1/8  both: LIGHT_KAPPA = 8, LIGHT_CUT_EPS = 1/8
   plain IS     importance sampling without filtering and without lights (lod_bias -100,
                lights=False), as bench/bench_specular.py runs it
 
 A method is a set of module constants of bake.products.specular, set for the duration of a
-`with method(name):` block and restored after it (the prefilter reads them at call time).
+`with method(name):` block and restored after it (the prefilter reads them at call time). Every
+light method states all three (LIGHTS_CAP, LIGHT_CUT_EPS, LIGHT_KAPPA), so none follows a change
+of the defaults; the chosen one states the defaults (tests/analysis/test_report.py checks it).
+Which one is chosen was decided on the production 256 chain (bench/bench_specular.py
+--only-classes --class-methods ...; docs/specular.md "Error against time per class").
 
 Error: relative RMSE (solid-angle weighted, `specular.relative_rmse`) of every level against the
 exact convolution (quality="reference", float64) of the same working source at the error size,
@@ -62,11 +67,15 @@ REPS = {"small": 1, "full": 3}
 # name -> (what it is, constants of bake.products.specular, prefilter keywords)
 METHODS = {
     "cut": ("every bright texel a light, read through the light cut (LIGHTS_CAP 0, eps 1/16, 16x the mean)",
-            {}, {}),
+            {"LIGHTS_CAP": 0, "LIGHT_CUT_EPS": 0.0625, "LIGHT_KAPPA": 16.0}, {}),
     "cap 64": ("at most 64 exact lights, the rest in the sampled map (LIGHTS_CAP 64): before issue 15",
-               {"LIGHTS_CAP": 64}, {}),
-    "cut eps 1/8": ("the light cut with eps 1/8 (LIGHT_CUT_EPS 0.125)", {"LIGHT_CUT_EPS": 0.125}, {}),
-    "8x mean": ("the threshold at 8x the mean luminance (LIGHT_KAPPA 8), with the cut", {"LIGHT_KAPPA": 8.0}, {}),
+               {"LIGHTS_CAP": 64, "LIGHT_CUT_EPS": 0.0625, "LIGHT_KAPPA": 16.0}, {}),
+    "cut eps 1/8": ("the light cut with eps 1/8 (LIGHT_CUT_EPS 0.125)",
+                    {"LIGHTS_CAP": 0, "LIGHT_CUT_EPS": 0.125, "LIGHT_KAPPA": 16.0}, {}),
+    "8x mean": ("the threshold at 8x the mean luminance (LIGHT_KAPPA 8), with the cut",
+                {"LIGHTS_CAP": 0, "LIGHT_CUT_EPS": 0.0625, "LIGHT_KAPPA": 8.0}, {}),
+    "8x mean eps 1/8": ("the threshold at 8x the mean with the cut at eps 1/8 (LIGHT_KAPPA 8, LIGHT_CUT_EPS 0.125)",
+                        {"LIGHTS_CAP": 0, "LIGHT_CUT_EPS": 0.125, "LIGHT_KAPPA": 8.0}, {}),
     "plain IS": ("importance sampling without filtering or lights (lod_bias -100, lights=False)", {},
                  {"lod_bias": -100.0, "lights": False}),
 }

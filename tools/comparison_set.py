@@ -8,15 +8,19 @@ change outputs (a refactor) and compare the two listings:
     diff before.txt after.txt      # empty: bit-identical
 
 Use the same folder both times: JSON outputs name the files beside them. The folder is emptied
-first.
+first, but only a new or empty folder or one an earlier run marked (MARKER): any other folder is
+refused, so a mistyped path is never deleted.
 
 Each case is one `bake` command line run in-process (bake.cli.main); the listing is
 `<sha256>  <file>` sorted by file name, relative to the output folder.
 """
 
+import argparse
 import hashlib
 import sys
 from pathlib import Path
+
+MARKER = ".bake-comparison-set"
 
 SKY = "procedural:sky:size=128"
 AXES = "procedural:axes:size=64"
@@ -57,9 +61,16 @@ def main(argv):
     import io
     import shutil
 
-    out = Path(argv[1] if len(argv) > 1 else "comparison-set")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out", nargs="?", default="comparison-set", help="output folder (emptied first)")
+    out = Path(ap.parse_args(argv[1:]).out)
+    if out.exists() and not (out / MARKER).exists() and (not out.is_dir() or any(out.iterdir())):
+        print(f"error: {out}: not a comparison-set folder (expected a new or empty folder, or one holding {MARKER})",
+              file=sys.stderr)
+        return 2
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
+    (out / MARKER).write_text("written by tools/comparison_set.py; emptied by its next run\n")
     failed = []
     for args in cases(out):
         try:
@@ -68,7 +79,7 @@ def main(argv):
         except SystemExit as exc:
             if exc.code:
                 failed.append(" ".join(args))
-    for f in sorted(p for p in out.rglob("*") if p.is_file()):
+    for f in sorted(p for p in out.rglob("*") if p.is_file() and p.name != MARKER):
         print(f"{hashlib.sha256(f.read_bytes()).hexdigest()}  {f.relative_to(out)}")
     for f in failed:
         print(f"FAILED  {f}")

@@ -276,6 +276,54 @@ def _kernels_in(value, found, depth=0):
     return found
 
 
+# The same for the tables that depend on shapes only (bake/resample): a request reports the keys
+# of the resampling plans it used, and the parent reads those plans -- and the destination's texel
+# solid angles and the chain's level weights of the same shapes -- from the disk cache into its
+# in-memory caches (bake.resample.preload: read-only arrays mapped from the cache's files, at
+# most PLAN_CACHE_BYTES of plans), so that later requests find them in memory as a worker's
+# later requests do. Only tables already on disk are read; the parent builds none.
+PLAN_KEYS = 64  # at most this many plan keys per report (the most recently used)
+
+
+def _plan_keys():
+    """The keys of the plans this process holds that are kept on disk (large enough), most
+    recently used last."""
+    from bake import layouts
+    from bake import resample
+    from bake.resample import store
+
+    out = []
+    for k in list(resample._plans):
+        try:
+            lay = layouts.get(k[4])
+            fh, fw = lay.face_shape(k[5])
+        except Exception:  # noqa: BLE001 - a key the parent could not use anyway
+            continue
+        if lay.faces * fh * fw >= store.MIN_TEXELS and _simple(list(k)):
+            out.append(list(k))
+    return out[-PLAN_KEYS:]
+
+
+def plan_key(k):
+    """A reported plan key -> the tuple bake.resample.plan_key makes, or None when it is not one
+    (wrong length or types, an unknown layout)."""
+    from bake import layouts
+
+    types = (str, int, int, int, str, int, float, int, int)
+    if not (isinstance(k, list) and len(k) == len(types)):
+        return None
+    out = []
+    for v, t in zip(k, types):
+        if t is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if type(v) is not t:
+            return None
+        out.append(v)
+    if out[0] not in layouts.names() or out[4] not in layouts.names():
+        return None
+    return tuple(out)
+
+
 def report():
     """What this request's process built: -> bytes for the parent (JSON, at most REPORT_BYTES)."""
     loaded = sorted(name for name, m in _global_kernels().items() if m.execs)
@@ -285,13 +333,21 @@ def report():
         if key not in seen:
             seen.add(key)
             calls.append(c)
-    data = json.dumps({"calls": calls, "loaded": loaded}).encode()
+    try:
+        plans = _plan_keys()
+    except Exception:  # noqa: BLE001 - the report only warms the server
+        plans = []
+    data = json.dumps({"calls": calls, "loaded": loaded, "plans": plans}).encode()
+    if len(data) > REPORT_BYTES:
+        data = json.dumps({"calls": [], "loaded": loaded, "plans": plans}).encode()
     return data if len(data) <= REPORT_BYTES else json.dumps({"calls": [], "loaded": loaded}).encode()[:REPORT_BYTES]
 
 
-def warm(doc, done):
-    """In the parent: make the factory calls and load the modules of a report not made before;
-    -> how many modules it loaded. `done`: the calls and modules already warmed."""
+def warm_steps(doc, done):
+    """In the parent: make the factory calls, load the modules and read the plans of a report
+    not warmed before, one at a time: a generator that yields (kind, amount) after each unit of
+    work ("call", 0), ("module", 1), ("plan", bytes), so that the parent does one unit between
+    two looks at its sockets. `done`: the calls, modules and plans already warmed."""
     from bake import runtime
 
     wp = runtime.warp()
@@ -306,17 +362,29 @@ def warm(doc, done):
         if f is None:
             continue
         modules += [k.module for k in _kernels_in(f(*c[2], **c[3]), [])]
+        yield "call", 0
     names = _global_kernels()
     for n in doc.get("loaded", []):
         if n in names and ("module:" + n) not in done:
             done.add("module:" + n)
             modules.append(names[n])
-    count = 0
     for m in {id(m): m for m in modules}.values():
         if not m.execs:
             wp.load_module(m, device="cpu")
-            count += 1
-    return count
+            yield "module", 1
+    for k in doc.get("plans", []):
+        key = plan_key(k)
+        if key is None or ("plan:" + repr(key)) in done:
+            continue
+        done.add("plan:" + repr(key))
+        from bake import resample
+
+        yield "plan", resample.preload(key)
+
+
+def warm(doc, done):
+    """warm_steps all at once; -> how many kernel modules it loaded."""
+    return sum(n for kind, n in warm_steps(doc, done) if kind == "module")
 
 
 # Read during the start-up but not kept in any state a command's result depends on: PATH (the
@@ -342,6 +410,8 @@ class Server:
         self.children = {}  # pid -> {"conn", "pidfd", "started"}
         self.stopping = None
         self.warmed, self.warmed_modules = set(), 0
+        self.warmed_plans = self.warmed_plan_bytes = 0
+        self.pending = []  # warm-up work (warm_steps generators) left for idle moments
         self.last_active = time.monotonic()
         self.sel = selectors.DefaultSelector()
         self.own_fds = set()
@@ -384,6 +454,18 @@ class Server:
         while True:
             if self.stopping is not None and not self.children:
                 break
+            if self.pending and not self.children and self.stopping is None:
+                # warm-up only when idle: no request running and none waiting (select(0));
+                # one unit of work (a module load, a plan read: milliseconds) at a time
+                try:
+                    events = self.sel.select(0)
+                except InterruptedError:
+                    continue
+                if not events:
+                    self._warm_step()
+                    continue
+                self._handle(events)
+                continue
             timeout = 1.0  # a signal handled during select() (SIGTERM: stop) is seen within this
             if self.idle_timeout and not self.children and self.stopping is None:
                 timeout = min(timeout, max(0.0, self.last_active + self.idle_timeout - time.monotonic()))
@@ -394,16 +476,19 @@ class Server:
                 events = self.sel.select(timeout)
             except InterruptedError:
                 continue
-            for key, _ in events:
-                what, data = key.data
-                if what == "accept":
-                    self._accept()
-                elif what == "child":
-                    self._reap(data)
-                elif what == "conn":
-                    self._from_client(data, key.fileobj)
+            self._handle(events)
         self._close_listener()
         log(f"stopped: {self.stopping}")
+
+    def _handle(self, events):
+        for key, _ in events:
+            what, data = key.data
+            if what == "accept":
+                self._accept()
+            elif what == "child":
+                self._reap(data)
+            elif what == "conn":
+                self._from_client(data, key.fileobj)
 
     def _on_term(self, signum, frame):
         self.stop(f"signal {signal.Signals(signum).name}")
@@ -620,13 +705,39 @@ class Server:
         if not data or self.stopping is not None:
             return
         try:
-            t0 = time.perf_counter()
-            n = warm(json.loads(data.decode()), self.warmed)
-            if n:
-                self.warmed_modules += n
-                log(f"warmed {n} kernel module(s) in {time.perf_counter() - t0:.2f} s")
-        except Exception as exc:  # noqa: BLE001 - a warm-up that fails leaves the requests to load their kernels
+            doc = json.loads(data.decode())
+        except ValueError as exc:
+            log(f"warm-up failed: a report that is not JSON: {exc}")
+            return
+        if isinstance(doc, dict):  # warmed in the idle moments that follow (run())
+            self.pending.append({"steps": warm_steps(doc, self.warmed), "modules": 0, "plans": 0, "bytes": 0,
+                                 "seconds": 0.0})
+
+    def _warm_step(self):
+        """One unit of the oldest pending warm-up (see warm_steps); a finished one is logged."""
+        job = self.pending[0]
+        t0 = time.perf_counter()
+        try:
+            kind, amount = next(job["steps"])
+        except StopIteration:
+            kind = None
+        except Exception as exc:  # noqa: BLE001 - a warm-up that fails leaves the requests to load their own
             log(f"warm-up failed: {type(exc).__name__}: {exc}")
+            kind = None
+        job["seconds"] += time.perf_counter() - t0
+        if kind == "module":
+            job["modules"] += 1
+            self.warmed_modules += 1
+        elif kind == "plan" and amount:
+            job["plans"] += 1
+            job["bytes"] += amount
+            self.warmed_plans += 1
+            self.warmed_plan_bytes += amount
+        if kind is None:
+            self.pending.pop(0)
+            if job["modules"] or job["plans"]:
+                log(f"warmed {job['modules']} kernel module(s) and {job['plans']} resampling plan(s) "
+                    f"({job['bytes'] / 2**20:.1f} MiB) in {job['seconds']:.2f} s")
         import threading
 
         if threading.active_count() != 1:
@@ -639,7 +750,8 @@ class Server:
                 "idle_timeout": self.idle_timeout, "exe": sys.executable, "package": proto.package_dir(),
                 "folder": self.folder, "code_changed": changed(self.code),
                 "rss_kib": _rss_kib(), "env_keys": self.env_keys,
-                "warmed_modules": self.warmed_modules}
+                "warmed_modules": self.warmed_modules, "warmed_plans": self.warmed_plans,
+                "warmed_plan_bytes": self.warmed_plan_bytes, "warm_up_pending": len(self.pending)}
 
 
 def _signal(pid, signum):
@@ -840,6 +952,11 @@ def serve(folder, idle_timeout, ready_fd=None):
         return 1
     log(f"listening on {os.path.join(folder, proto.SOCKET)} (pid {os.getpid()}, start-up {time.perf_counter() - t0:.2f} s, "
         f"idle timeout {idle_timeout:g} s; environment checked: {', '.join(keys) or 'none'})")
+    # the handlers before "ok": a SIGTERM right after `bake server start` returns must still
+    # remove the socket (it killed the process with the socket left behind, seen under load)
+    signal.signal(signal.SIGTERM, server._on_term)
+    signal.signal(signal.SIGINT, server._on_term)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
     ready(f"ok {os.getpid()}")
     try:
         server.run()

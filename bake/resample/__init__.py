@@ -148,6 +148,38 @@ def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, lev
     return p
 
 
+def preload(key) -> int:
+    """Read into this process's in-memory caches what a conversion between the shapes of plan
+    key `key` (plan_key's tuple) finds on disk: its plan (read-only; kept while PLAN_CACHE_BYTES
+    allows, as cached_plan keeps one), the destination's texel solid angles and the source
+    chain's level weights. Only tables kept on disk are read: nothing is built. For the bake
+    server's parent (bake/cli/server.py), whose forks then inherit them. -> plan bytes now held."""
+    from bake.resample.chain import PAD
+
+    layout, faces, h, w, to, size = key[:6]
+    lay = layouts.get(to)
+    fh, fw = lay.face_shape(size)
+    n = lay.faces * fh * fw
+    if plan_store.path_for(("texel_weights", to, fh, fw)).exists():
+        texel_weights(to, fh, fw)
+    if plan_store.path_for(("level_weights", layout, faces, h, w, PAD)).exists():
+        level_weights(layout, faces, h, w)
+    plan_store.wait()  # a table removed meanwhile was computed and is being written: no thread stays
+    with _plans_lock:
+        if key in _plans or n < plan_store.MIN_TEXELS:
+            return 0
+    p = Plan.load(key, n)
+    if p is None or p.nbytes > PLAN_CACHE_BYTES:
+        return 0
+    for a in p.arrays.values():
+        a.setflags(write=False)
+    with _plans_lock:
+        _plans[key] = p
+        while sum(q.nbytes for q in _plans.values()) > PLAN_CACHE_BYTES:
+            _plans.popitem(last=False)
+    return p.nbytes if key in _plans else 0
+
+
 def clear_plans():
     """Forget every plan kept in memory, and the other tables that depend on shapes only
     (texel solid angles, chain level weights): a benchmark's first conversion computes them

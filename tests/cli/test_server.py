@@ -164,6 +164,48 @@ def test_a_command_through_the_server_is_the_process(srv, tmp_path, case):
         assert "Traceback" not in err and all(v is None for v in files.values())
 
 
+def _wait_warmed(srv, key, at_least, seconds=120):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        st = srv.status()[1]
+        if st[key] >= at_least and st["warm_up_pending"] == 0:
+            return st
+        time.sleep(0.1)
+    return srv.status()[1]
+
+
+def test_a_second_convert_of_the_same_shapes_inherits_the_plan(srv, tmp_path):
+    """The first convert of a pair of shapes reports its plan; the parent reads it (and the shape
+    tables) from the disk cache in its idle time; a second convert of the same shapes, another
+    map, runs on the inherited plan and writes the bytes of the process."""
+    before = srv.status()[1]
+    first = ["convert", "procedural:sky:size=1024", str(tmp_path / "first.exr"), "--to", "cube", "--size", "128"]
+    r = srv.run(first)
+    assert r.returncode == 0, r.stderr
+    st = _wait_warmed(srv, "warmed_plans", before["warmed_plans"] + 1)
+    assert st["warmed_plans"] == before["warmed_plans"] + 1, st  # 1024x512 -> 128 cube: 98304 texels, kept on disk
+    assert st["warmed_plan_bytes"] > before["warmed_plan_bytes"]
+    for src in ("procedural:axes:size=1024", "procedural:sky:size=1024"):
+        (tmp_path / src.split(":")[1]).mkdir()
+        got = _same_run(srv, tmp_path / src.split(":")[1], ["convert", src, "OUT/c.exr", "--to", "cube", "--size", "128"],
+                        ["c.exr"])
+        assert got["require"] == got["off"], src
+        assert got["off"][0] == 0 and got["off"][3]["c.exr"] is not None
+    again = _wait_warmed(srv, "warmed_plans", st["warmed_plans"])
+    assert again["warmed_plans"] == st["warmed_plans"], "the same shapes were read into the parent twice"
+
+
+def test_plan_keys_from_a_report_are_checked():
+    from bake.cli import server
+
+    good = ["latlong", 1, 512, 1024, "cube", 128, 2.0, 16, 11]
+    assert server.plan_key(good) == ("latlong", 1, 512, 1024, "cube", 128, 2.0, 16, 11)
+    assert server.plan_key([*good[:6], 2, *good[7:]])[6] == 2.0  # JSON may give 2 for 2.0
+    for bad in (good[:8], [*good, 1], ["nope", *good[1:]], [*good[:4], "nope", *good[5:]], [*good[:5], "128", *good[6:]],
+                [*good[:5], True, *good[6:]], "latlong", None, {"a": 1}):
+        assert server.plan_key(bad) is None, bad
+
+
 def test_require_means_the_server_ran_it(srv, tmp_path):
     _, before = srv.status()
     r = srv.run(["info", "procedural:uniform:size=8"], cwd=tmp_path)

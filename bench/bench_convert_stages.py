@@ -148,16 +148,22 @@ def main():
     shapes, offsets = level_layout(env.faces, env.height, env.width)
     lh, lw = shapes[-1]
     held_chain = (offsets[-1] + env.faces * (lh + 2 * PAD) * (lw + 2 * PAD)) * 12  # vec3 float32 texels
-    tracemalloc.start()
-    command(jobs[".hdr"])
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
     mib = 1 << 20
     print()
     held = held_in + held_out + held_chain
     print(f"images held: input {held_in / mib:.1f} MiB + output {held_out / mib:.1f} MiB + chain {held_chain / mib:.1f} MiB "
           f"= {held / mib:.1f} MiB")
-    print(f"traced peak of one in-process .hdr convert: {peak / mib:.1f} MiB ({peak / held:.2f}x the images held)")
+    peaks = {".hdr": jobs[".hdr"], ".ktx2": jobs[".ktx2"],
+             ".ktx2 rgba32f": jobs[".ktx2"] + ["--format", "rgba32f"],
+             ".dds": ["convert", str(src), str(tmp / "c.dds"), "--to", "cube", "--size", "512"],
+             ".ktx2 bc6h": jobs[".ktx2"] + ["--format", "bc6h"]}
+    for name, argv in peaks.items():
+        command(argv)  # warm (the .ktx2 rgba32f / .dds / bc6h ones have not run yet)
+        tracemalloc.start()
+        command(argv)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        print(f"traced peak of one in-process {name} convert: {peak / mib:.1f} MiB ({peak / held:.2f}x the images held)")
     print(f"RSS: interpreter + numpy + OpenImageIO {base_rss:.0f} MiB, + bake + warp + kernels {imports_rss:.0f} MiB, "
           f"peak of this run {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
     print(f"load average after: {os.getloadavg()[0]:.2f}")

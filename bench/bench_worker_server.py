@@ -39,7 +39,7 @@ def _cpu_of(pid, children=False):
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     ticks = os.sysconf("SC_CLK_TCK")
-    idx = (13, 14) if not children else (15, 16)  # utime stime / cutime cstime (after the state field)
+    idx = (11, 12) if not children else (13, 14)  # utime stime / cutime cstime (fields 14-17; [0] is the state)
     return sum(int(fields[i]) for i in idx) / ticks
 
 
@@ -139,11 +139,14 @@ def main():
         same = all((tmp / f"{n}.hdr").read_bytes() == (tmp / "off.hdr").read_bytes()
                    for n in [f"w{i}" for i in range(RUNS + 1)] + [f"s{i}" for i in range(RUNS + 1)])
         print()
-        print("| 2048x1024 .hdr -> 512 hcross .hdr, warm | wall s (best) | CPU s of that run | wall s, all runs |")
-        print("|---|---:|---:|---|")
+        print("| 2048x1024 .hdr -> 512 hcross .hdr, warm | wall s (best) | CPU s of that run | CPU s min / median | "
+              "wall s, all runs |")
+        print("|---|---:|---:|---:|---|")
         for name, rows in (("`bake worker` request (round trip)", w), ("`bake server` client process (client + request)", s)):
             bw, bc = min(rows)
-            print(f"| {name} | {bw:.3f} | {bc:.3f} | {', '.join(f'{x:.3f}' for x, _ in rows)} |")
+            cpus = sorted(c for _, c in rows)
+            print(f"| {name} | {bw:.3f} | {bc:.3f} | {cpus[0]:.3f} / {cpus[len(cpus) // 2]:.3f} | "
+                  f"{', '.join(f'{x:.3f}' for x, _ in rows)} |")
         print(f"\nserver warm-up: {st.get('warmed_modules')} kernel module(s), {st.get('warmed_plans', '-')} plan(s) "
               f"({(st.get('warmed_plan_bytes') or 0) / 2**20:.1f} MiB); RSS of the parent {st.get('rss_kib', 0) / 1024:.0f} MiB")
         print(f"outputs byte-identical to the BAKE_SERVER=off process: {same}")

@@ -472,7 +472,7 @@ class Cluster:
             with contextlib.suppress(Exception):
                 self.cluster.close(timeout=10)
         self.client = self.cluster = None
-        if self.forked:
+        if getattr(self, "kind", None) != "scheduler":  # forked or not: a forkserver that failed to start may have made its folder
             remove_forkserver_folder()
         with contextlib.suppress(Exception):
             self._config.__exit__(None, None, None)
@@ -523,7 +523,9 @@ def remove_forkserver_folder():
 
     with contextlib.suppress(Exception):
         forkserver._forkserver._stop()  # its workers are gone; it exits when told, the socket unlinked
-    folder = util.get_temp_dir()
+    folder = process.current_process()._config.get("tempdir")
+    if not folder:  # this process made no multiprocessing folder (get_temp_dir would make one)
+        return
     shutil.rmtree(folder, ignore_errors=True)
     with contextlib.suppress(Exception):
         for fin in list(util._finalizer_registry.values()):

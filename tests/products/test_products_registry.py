@@ -135,7 +135,7 @@ def test_registry_is_every_product_folder():
 def test_defaults_are_the_settings_dataclasses():
     from bake.pipeline import config
 
-    assert config.DEFAULTS["specular"] == {"layout": "cube", "lobe": "ggx", "min_size": 1, "mapping": "linear",
+    assert config.DEFAULTS["specular"] == {"layout": "cube", "lobe": "ggx", "regions": "level", "min_size": 1, "mapping": "linear",
                                            "first_mip": 0, "overrange": "error"}
     assert config.DEFAULTS["dfg"] == {"size": 128, "kind": "all"}
     assert config.ENV_PRODUCTS == ("convert", "specular", "irradiance", "lightmap", "probes", "reflection_probes")

@@ -119,6 +119,7 @@ def server_rows(env, argv_for):
 
 def main():
     tmp = Path(tempfile.mkdtemp(prefix="bench-ws-"))
+    folder = None
     try:
         code = Path(os.environ["CODE"]) if os.environ.get("CODE") else tmp / "code"
         if not os.environ.get("CODE"):
@@ -153,6 +154,8 @@ def main():
         print(f"load average after the worker: {load_mid[0]:.2f}, after the server: {os.getloadavg()[0]:.2f}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)  # the server's runtime folder (it has stopped)
 
 
 if __name__ == "__main__":

@@ -507,11 +507,38 @@ def start_forkserver():
     from multiprocessing import forkserver
 
     try:
+        _short_socket_folder()
         multiprocessing.get_context("forkserver").set_forkserver_preload(FORKSERVER_PRELOAD)
         forkserver.ensure_running()
     except Exception:  # noqa: BLE001 - spawned workers instead
         return False
     return True
+
+
+# The forkserver listens on <folder>/listener-XXXXXXXX (a Unix socket), folder = pymp-XXXXXXXX in the
+# temporary folder; a socket path has at most 107 bytes on Linux (sun_path). Found by the suite under
+# pytest-xdist, whose per-test TMPDIR is long: the bind failed ("AF_UNIX path too long") and every
+# worker was spawned instead, silently, leaving the folder behind.
+SOCKET_PATH_MAX = 107
+SOCKET_NAME_BYTES = len("/pymp-XXXXXXXX/listener-XXXXXXXX")
+
+
+def _short_socket_folder():
+    """Make multiprocessing's own folder (util.get_temp_dir) before the forkserver does, in /tmp
+    when the temporary folder's path leaves no room for the socket's name; it is removed as
+    get_temp_dir's is (at exit, or by remove_forkserver_folder)."""
+    import shutil
+    import tempfile
+    from multiprocessing import process, util
+
+    if process.current_process()._config.get("tempdir"):
+        return
+    base = tempfile.gettempdir()
+    if len(os.fsencode(base)) + SOCKET_NAME_BYTES <= SOCKET_PATH_MAX or not os.path.isdir("/tmp"):
+        return  # get_temp_dir's own folder fits
+    folder = tempfile.mkdtemp(prefix="pymp-", dir="/tmp")
+    util.Finalize(None, util._remove_temp_dir, args=(shutil.rmtree, folder), exitpriority=-100)
+    process.current_process()._config["tempdir"] = folder
 
 
 def remove_forkserver_folder():

@@ -9,7 +9,7 @@ install: .venv/installed
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
 	.venv/bin/pip install -q --upgrade pip
-	.venv/bin/pip install -q -e '.[test,bench,dask]'
+	.venv/bin/pip install -q -e '.[test,bench,dask,report]'
 	$(BAKE) warmup
 	touch $@
 

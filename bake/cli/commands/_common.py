@@ -27,6 +27,17 @@ def input_options(f):
     return f
 
 
+def require_plots(where, instead):
+    """The report's plots and the .png preview draw with matplotlib, the optional extra `report`
+    (a core install leaves it out: it is a third of the install's time); refuse without it."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
+        from bake.errors import ConfigError
+
+        raise ConfigError(where, f"the figures need matplotlib (expected `pip install bake-ibl[report]`, or {instead})")
+
+
 def load_input(src, from_layout, nonfinite, colorspace, working_space):
     from bake import ingest
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import click
 
 from bake.analysis import preview
-from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input
+from bake.cli.commands._common import InputSpec, OutputPath, input_options, load_input, require_plots
 from bake.cli.commands._output import overrange_option
 from bake.errors import ConfigError
 
@@ -63,6 +63,8 @@ def command(src, out, size, columns, exposure, samples, spec_size, quality, mapp
     if ext not in EXTS:
         raise ConfigError(out, f"unknown extension {ext or '(none)'!r} (expected one of {' '.join(EXTS)})")
     preview.validate(size, columns, samples, spec_size, preview.DFG_SIZE, irradiance)
+    if ext == ".png":
+        require_plots(out, "OUT.exr")
     check_writable(out)
     if json_out not in (None, "-"):
         check_writable(json_out)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from bake.cli.commands._common import input_options, load_input
+from bake.cli.commands._common import input_options, load_input, require_plots
 from bake.errors import ConfigError
 from bake.analysis.report.common import SIZES
 
@@ -48,10 +48,7 @@ def command(out_dir, envs, size, json_only, only, from_layout, nonfinite, colors
     reference, their time and the Pareto front; report.json, report.md and plots in OUT_DIR."""
     out = check_out_dir(out_dir)
     if not json_only:
-        import importlib.util
-
-        if importlib.util.find_spec("matplotlib") is None:
-            raise ConfigError(out_dir, "the figures need matplotlib (expected `pip install bake-ibl[report]`, or --json-only)")
+        require_plots(out_dir, "--json-only")
     specs = list(envs) or [DEFAULT_ENV]
     loaded = [load_input(s, from_layout, nonfinite, colorspace, working_space) for s in specs]
     from bake.analysis import report

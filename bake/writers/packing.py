@@ -177,13 +177,10 @@ def fit_range(x, fmt, *, overrange="error", where=None):
     if overrange not in OVERRANGE_POLICIES:
         raise FormatError(where, f"unknown overrange policy {overrange!r} (expected one of {', '.join(OVERRANGE_POLICIES)})")
     x = np.asarray(x)
-    if x.dtype.kind != "f" or x.size == 0:
+    if _in_range(x, fmt):
         return x
     c = x.shape[-1] if x.ndim else 1
     lo, hi = _bounds(fmt, c)
-    gmn, gmx = x.min(), x.max()  # whole-array first: ~60x faster than per channel along axis 0 (7 vs 416 ms, 2k cross)
-    if not np.isnan(gmn) and gmn >= lo.max() and gmx <= hi.min():
-        return x
     flat = x.reshape(-1, c)
     mn, mx = flat.min(axis=0), flat.max(axis=0)  # NaN propagates through min/max
     if not np.isnan(mn).any() and np.all(mn >= lo) and np.all(mx <= hi):
@@ -227,11 +224,12 @@ def _float(x):
 
 def _in_range(x, fmt):
     """True when every value of `x` (..., C) is inside `fmt`'s range (fit_range's first test:
-    one whole-array min/max, NaN fails it), i.e. fit_range would return it untouched."""
+    one whole-array min/max, NaN fails it), i.e. fit_range would return it untouched. Non-float
+    and empty arrays are in range."""
     if x.size == 0 or x.dtype.kind != "f":
         return True
-    lo, hi = _bounds(fmt, x.shape[-1])
-    gmn, gmx = x.min(), x.max()
+    lo, hi = _bounds(fmt, x.shape[-1] if x.ndim else 1)
+    gmn, gmx = x.min(), x.max()  # whole-array first: ~60x faster than per channel along axis 0 (7 vs 416 ms, 2k cross)
     return bool(not np.isnan(gmn) and gmn >= lo.max() and gmx <= hi.min())
 
 

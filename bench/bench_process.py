@@ -8,9 +8,20 @@ and write:
   sh        SH (sh2) coefficients of a 1k panorama -> .json         | (py360convert has none)
 The 2048x1024 input is a 1k panorama of ../shared/data upsampled 2x by pixel repetition (written
 once per run, OpenImageIO). py360convert's process reads and writes with OpenImageIO too (the
-same reader bake uses), bilinear, single-threaded numpy/scipy. cmft (the C++ reference of the
-issue) is timed when a `cmft` binary is on the PATH; it is not on this machine (and cannot be
-built here), so its column is then "-".
+same reader bake uses), bilinear, single-threaded numpy/scipy.
+
+cmft (github.com/dariomanesku/cmft, the C++ peer of the issue; build it with tools/build_cmft.sh,
+docs/peers.md) is timed when found: $BAKE_CMFT, else <bake's cache folder>/peers/cmft/cmft (where
+tools/build_cmft.sh puts it), else `cmft` on the PATH; otherwise its columns are "-". Its jobs:
+  convert   cmft --input pano2k.hdr --filter none --dstFaceSize 512 --output0params hdr,rgbe,hcross
+  cross     cmft --input <cmft's own 512 hcross .hdr> --filter none --output0params hdr,rgbe,latlong
+            (a lat-long out of cmft is 4 x 2 faces: a 512 cube gives 2048x1024)
+  sh        cmft --input <1k panorama> --filter shcoeffs (always 25 coefficients, band 4, as a .c file)
+  50 assets cmft --filter none --dstFaceSize 256 --output0params dds,rgba32f,cubemap (cmft writes no
+            .exr: float32 DDS is its uncompressed float cube) + cmft --filter shcoeffs: 100 processes
+each with --silent (cmft prints progress otherwise). cmft writes .hdr without run-length encoding
+(a 2048x1536 cross: 12.6 MB), reads with its own RGBE reader, resamples bilinearly on one thread;
+the outputs' sizes are checked once (a wrong command line fails the bench, it is not timed).
 
 Worker rows: the same jobs as requests to one `bake worker --persistent_worker` (warm: after one
 request of each), the per-request overhead (the round trip of `bake info procedural:uniform:size=8`,
@@ -26,8 +37,12 @@ bake.client`, `bake --version` through the server), and the 50-asset build as 10
 
 Times are the best of RUNS wall-clock runs (the load of the other engineers on the 2 shared cores
 disturbs medians more than minima); the CPU time (user + sys of the child) is printed beside the
-process rows. The load average is printed before and after. Ratios: py360convert's time over
-bake's (> 1: bake faster).
+process rows. The load average is printed before and after. Ratios: the peer's time over bake's
+(> 1: bake faster). The last table puts every way of running a job side by side, as ratios to
+cmft's process (< 1: faster than cmft).
+
+  .venv/bin/python bench/bench_process.py      (BENCH_RUNS, default 5; BENCH_ASSETS, default 50;
+                                               CODE=DIR runs a copy of bake/ and kernels/ in DIR)
 """
 
 import json
@@ -42,7 +57,14 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+# CODE=DIR: run the bake in DIR (e.g. a `git archive HEAD bake kernels` copy, so that others' edits
+# of the checkout do not break or change a long run), through PYTHONPATH for every bake process
+CODE = Path(os.environ["CODE"]).resolve() if os.environ.get("CODE") else ROOT
+if CODE != ROOT:
+    os.environ["PYTHONPATH"] = os.pathsep.join(x for x in (str(CODE), os.environ.get("PYTHONPATH")) if x)
+sys.path.insert(0, str(CODE))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peers import cmft_argv, cmft_commit, find_cmft  # noqa: E402
 
 DATA = Path(os.environ.get("BAKE_SHARED_DATA", ROOT.parent / "shared" / "data"))
 BAKE = [str(ROOT / ".venv" / "bin" / "bake")] if (ROOT / ".venv" / "bin" / "bake").exists() else [sys.executable, "-m", "bake"]
@@ -124,6 +146,32 @@ def fmt(x):
     return "-" if x is None else f"{x:.3f}"
 
 
+def cell(wall, cpu):
+    return "-" if wall is None else f"{wall:.3f} ({cpu:.2f})"
+
+
+def side_by_side(labels, rows, peer, srv, build):
+    """Every way of running each job in one table, as ratios to cmft's process (< 1: faster than
+    cmft; wall time of the best run, the CPU ratio in brackets)."""
+    t_procs, c_procs, t_worker, c_worker, t_cmft, c_cmft = build
+    srv_jobs, t_srv, c_srv = srv if srv else ({}, None, None)
+
+    def vs(w, c, cw, cc):
+        return "-" if w is None else f"{w:.3f} ({c:.2f}) = {ratio(w, cw)} ({ratio(c, cc)} CPU)"
+
+    print()
+    print("| job, warm: seconds (CPU) = time / cmft's | bake process | bake through `bake server` | "
+          "bake worker request | py360convert process | cmft process |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, bw, bc, pw, pc, ww, wc in rows:
+        cw, cc = peer[name]
+        sw, sc = srv_jobs.get(name, (None, None))
+        print(f"| {labels[name]} | {vs(bw, bc, cw, cc)} | {vs(sw, sc, cw, cc)} | {vs(ww, wc, cw, cc)} | "
+              f"{vs(pw, pc, cw, cc)} | {cell(cw, cc)} |")
+    print(f"| {ASSETS}-asset build ({2 * ASSETS} commands) | {vs(t_procs, c_procs, t_cmft, c_cmft)} | "
+          f"{vs(t_srv, c_srv, t_cmft, c_cmft)} | {vs(t_worker, c_worker, t_cmft, c_cmft)} | - | {cell(t_cmft, c_cmft)} |")
+
+
 # ---------------------------------------------------------------------------- bake server rows
 def _server_cpu(pid):
     """CPU seconds of the server and of the request processes it has reaped (utime, stime, cutime,
@@ -136,18 +184,19 @@ def _best_of(fn, runs):
     return min(fn() for _ in range(runs))
 
 
-def server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs):
+def server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs, peer, t_cmft, c_cmft):
     """The same jobs as whole `bake` processes that are thin clients of one `bake server` (the
     console script, BAKE_SERVER=require, a private BAKE_SERVER_DIR), beside the in-process
     (BAKE_SERVER=off) and py360convert processes of `rows`; the client's own overhead; and the
     50-asset build as 100 client processes. CPU: the client's plus the request's (reaped by the
-    server: its cutime/cstime)."""
+    server: its cutime/cstime). Returns ({job: (wall, CPU)}, 50-asset wall, CPU), or None if the
+    server did not start."""
     folder = tempfile.mkdtemp(prefix="bench-srv-", dir="/tmp")
     env = {**os.environ, "BAKE_SERVER_DIR": folder, "BAKE_SERVER": "require"}
     start = subprocess.run([*BAKE, "server", "start", "--idle-timeout", "900"], env=env, capture_output=True, text=True)
     if start.returncode:
         print(f"\nbake server: did not start: {start.stderr.strip()}")
-        return
+        return None
     pid = int(start.stdout.split("pid ")[1].split(",")[0])
     try:
         def via(argv, runs=RUNS):
@@ -162,13 +211,14 @@ def server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs):
             subprocess.run([*BAKE, *b], env=env, check=True, capture_output=True)  # warm: plans, page cache
         print()
         print("| job, warm, whole process | bake in-process (BAKE_SERVER=off) | bake through `bake server` | "
-              "py360convert process | py360 / server | in-process / server |")
-        print("|---|---:|---:|---:|---:|---:|")
+              "py360convert process | cmft process | py360 / server | cmft / server | in-process / server |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|")
+        got = {}
         for name, bw, bc, pw, pc, _, _ in rows:
-            sw, sc = via(jobs[name][0])
-            py = "-" if pw is None else f"{pw:.3f} ({pc:.2f})"
-            print(f"| {labels[name]} | {bw:.3f} ({bc:.2f}) | {sw:.3f} ({sc:.2f}) | {py} | {ratio(pw, sw)} | "
-                  f"{ratio(bw, sw)} ({ratio(bc, sc)} CPU) |")
+            sw, sc = got[name] = via(jobs[name][0])
+            cw, cc = peer[name]
+            print(f"| {labels[name]} | {bw:.3f} ({bc:.2f}) | {sw:.3f} ({sc:.2f}) | {cell(pw, pc)} | {cell(cw, cc)} | "
+                  f"{ratio(pw, sw)} | {ratio(cw, sw)} ({ratio(cc, sc)} CPU) | {ratio(bw, sw)} ({ratio(bc, sc)} CPU) |")
 
         n = 4 * RUNS
         py_pass = _best_of(lambda: timed([sys.executable, "-c", "pass"])[0], n)
@@ -206,7 +256,11 @@ def server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs):
         print(f"| {2 * ASSETS} bake processes in-process (above) | {t_procs:.2f} ({c_procs:.1f}) | {t_procs / ASSETS:.3f} | 1.00x |")
         print(f"| {2 * ASSETS} bake processes through one bake server | {t_srv:.2f} ({c_srv:.1f}) | {t_srv / ASSETS:.3f} | "
               f"{t_procs / t_srv:.2f}x ({c_procs / c_srv:.2f}x CPU) |")
+        if t_cmft is not None:
+            print(f"| {2 * ASSETS} cmft processes (above) | {t_cmft:.2f} ({c_cmft:.1f}) | {t_cmft / ASSETS:.3f} | "
+                  f"{t_procs / t_cmft:.2f}x ({c_procs / c_cmft:.2f}x CPU) |")
         print(f"\noutputs through the server and of the in-process runs byte-identical: {same}")
+        return got, t_srv, c_srv
     finally:
         subprocess.run([*BAKE, "server", "stop"], env=env, capture_output=True)
         shutil.rmtree(folder, ignore_errors=True)
@@ -214,6 +268,32 @@ def server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs):
 
 def ratio(a, b):
     return "-" if a is None or b is None else f"{a / b:.2f}x"
+
+
+def check_cmft(tmp):
+    """The outputs of the warm-up cmft runs have the sizes the jobs ask for: a command line cmft
+    understood differently (it ignores unknown options) fails here, before anything is timed."""
+    import OpenImageIO as oiio
+
+    def size(path):
+        img = oiio.ImageInput.open(str(path))
+        if img is None:
+            raise SystemExit(f"bench: cmft wrote no readable {path}")
+        spec = img.spec()
+        img.close()
+        return spec.width, spec.height
+
+    want = {"c_cube.hdr": (2048, 1536), "c_ll.hdr": (2048, 1024), "c_cross.hdr": (2048, 1536)}
+    for name, wh in want.items():
+        got = size(tmp / name)
+        if got != wh:
+            raise SystemExit(f"bench: cmft's {name} is {got[0]}x{got[1]} (expected {wh[0]}x{wh[1]})")
+    sh = (tmp / "c_sh.c").read_text()
+    if sh.count("{") - 1 != 25:  # 25 triples (bands 0-4) inside the array's braces
+        raise SystemExit("bench: cmft's c_sh.c does not hold 25 SH coefficients")
+    dds = (tmp / "c_a0.dds").stat().st_size
+    if dds != 128 + 6 * 256 * 256 * 16:  # header + 6 faces of 256^2 RGBA float32, one mip
+        raise SystemExit(f"bench: cmft's c_a0.dds is {dds} bytes (expected a 256 rgba32f cube, one mip)")
 
 
 def main():
@@ -224,7 +304,7 @@ def main():
     import numpy as np
     import OpenImageIO as oiio
 
-    cmft = shutil.which("cmft")
+    cmft = find_cmft()
     tmp = Path(tempfile.mkdtemp(prefix="bench-process-"))
     try:
         img = oiio.ImageInput.open(str(panos[0]))
@@ -252,26 +332,42 @@ def main():
             subprocess.run([*BAKE, *b], check=True, capture_output=True)
             if p:
                 subprocess.run([sys.executable, "-c", PY360, *p], check=True)
+        cmft_jobs = {}
+        if cmft:  # cmft reads its own cross (as py360convert does), made once here
+            cmft_jobs = {
+                "convert": cmft_argv(cmft, src2k, tmp / "c_cube", face=512, params="hdr,rgbe,hcross"),
+                "cross": cmft_argv(cmft, tmp / "c_cross.hdr", tmp / "c_ll", params="hdr,rgbe,latlong"),
+                "sh": cmft_argv(cmft, panos[0], tmp / "c_sh", filter_="shcoeffs"),
+            }
+            subprocess.run(cmft_argv(cmft, src2k, tmp / "c_cross", face=512, params="hdr,rgbe,hcross"), check=True,
+                           capture_output=True)
+            for argv in [*cmft_jobs.values(), cmft_argv(cmft, panos[0], tmp / "c_a0", face=256,
+                                                        params="dds,rgba32f,cubemap")]:
+                timed(argv)
+            check_cmft(tmp)
 
+        print(f"code: {CODE}; cmft: {cmft or '-'}", flush=True)
         print(f"load average before: {os.getloadavg()[0]:.1f} (2 cores); best of {RUNS}, wall seconds "
               "(CPU seconds of the process)", flush=True)
         w = Worker()
-        rows = []
-        for name, (b, p) in jobs.items():  # bake process, py360convert process, worker request
+        rows, peer = [], {}
+        for name, (b, p) in jobs.items():  # bake process, py360convert process, cmft process, worker request
             bw, bc = best([*BAKE, *b])
             pw, pc = best([sys.executable, "-c", PY360, *p]) if p else (None, None)
+            peer[name] = best(cmft_jobs[name]) if cmft else (None, None)
             ww, wc = w.best(b)
             rows.append((name, bw, bc, pw, pc, ww, wc))
         print()
-        print(f"| job, warm | bake process | py360convert process | cmft process | py360 / bake | bake worker request "
-              f"| bake process / worker |")
-        print("|---|---:|---:|---:|---:|---:|---:|")
+        print("| job, warm | bake process | py360convert process | cmft process | py360 / bake | cmft / bake "
+              "| bake worker request | bake process / worker | cmft / worker |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         labels = {"convert": "2048x1024 lat-long -> 512 cube (.hdr)", "cross": "512 cube cross -> 2048x1024 lat-long",
                   "sh": "SH (sh2) of a 1k panorama"}
         for name, bw, bc, pw, pc, ww, wc in rows:
-            py = "-" if pw is None else f"{pw:.3f} ({pc:.2f})"
-            print(f"| {labels[name]} | {bw:.3f} ({bc:.2f}) | {py} | {'-' if not cmft else 'see below'} | "
-                  f"{ratio(pw, bw)} ({ratio(pc, bc)} CPU) | {ww:.3f} ({wc:.2f}) | {ratio(bw, ww)} ({ratio(bc, wc)} CPU) |")
+            cw, cc = peer[name]
+            print(f"| {labels[name]} | {bw:.3f} ({bc:.2f}) | {cell(pw, pc)} | {cell(cw, cc)} | "
+                  f"{ratio(pw, bw)} ({ratio(pc, bc)} CPU) | {ratio(cw, bw)} ({ratio(cc, bc)} CPU) | {ww:.3f} ({wc:.2f}) | "
+                  f"{ratio(bw, ww)} ({ratio(bc, wc)} CPU) | {ratio(cw, ww)} ({ratio(cc, wc)} CPU) |")
 
         # per-request overhead
         tiny = ["info", "procedural:uniform:size=8"]
@@ -333,16 +429,28 @@ def main():
         same = all((tmp / f"w{i}_cube.exr").read_bytes() == (tmp / f"p{i}_cube.exr").read_bytes()
                    and (tmp / f"w{i}_sh.json").read_bytes() == (tmp / f"p{i}_sh.json").read_bytes() for _, i in assets)
         w.close()
+        t_cmft = c_cmft = None
+        if cmft:  # the same 50 assets as 100 cmft processes: 256 float cube (.dds) + SH (.c)
+            t0, c_cmft = time.perf_counter(), 0.0
+            for src, i in assets:
+                c_cmft += timed(cmft_argv(cmft, src, tmp / f"c{i}_cube", face=256, params="dds,rgba32f,cubemap"))[1]
+                c_cmft += timed(cmft_argv(cmft, src, tmp / f"c{i}_sh", filter_="shcoeffs"))[1]
+            t_cmft = time.perf_counter() - t0
         print()
         print(f"| {ASSETS}-asset build (each: 256 cube .exr + SH .json) | seconds (CPU) | per asset | processes / worker |")
         print("|---|---:|---:|---:|")
         print(f"| {2 * ASSETS} bake processes, one after the other | {t_procs:.2f} ({c_procs:.1f}) | {t_procs / ASSETS:.3f} | 1.00x |")
         print(f"| one bake worker, {2 * ASSETS} requests | {t_worker:.2f} ({c_worker:.1f}) | {t_worker / ASSETS:.3f} | "
               f"{t_procs / t_worker:.2f}x ({c_procs / c_worker:.2f}x CPU) |")
-        print(f"| cmft, {ASSETS} processes | {'-' if not cmft else 'not scripted'} | | |")
+        if cmft:
+            print(f"| {2 * ASSETS} cmft processes (256 rgba32f .dds cube + SH .c each) | {t_cmft:.2f} ({c_cmft:.1f}) | "
+                  f"{t_cmft / ASSETS:.3f} | {t_procs / t_cmft:.2f}x ({c_procs / c_cmft:.2f}x CPU) |")
+        else:
+            print(f"| cmft, {2 * ASSETS} processes | - (no cmft binary: tools/build_cmft.sh) | | |")
         print(f"\noutputs of the worker and of the processes byte-identical: {same}")
-        server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs)
-        print(f"cmft: {'found at ' + cmft + ' (not scripted here)' if cmft else 'not installed on this machine (no binary, cannot be built here): column left out'}")
+        srv = server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs, peer, t_cmft, c_cmft)
+        side_by_side(labels, rows, peer, srv, (t_procs, c_procs, t_worker, c_worker, t_cmft, c_cmft))
+        print(f"\ncmft: {cmft + ' (' + cmft_commit(cmft) + ')' if cmft else 'not found (BAKE_CMFT, <bake cache>/peers/cmft/cmft, PATH; build it with tools/build_cmft.sh): columns left out'}")
         print(f"load average after: {os.getloadavg()[0]:.1f}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -1,8 +1,7 @@
 """Benchmark: issue 20's job through `bake worker` and through `bake server`, request by request.
 
 Job: a 2048x1024 lat-long .hdr -> 512 cube cross .hdr (`convert IN OUT --to hcross --size 512`),
-the input a 1k panorama of ../shared/data upsampled 2x by pixel repetition (cmft's process:
-0.31 s in the issue). Both run a copy of the code (bake/, kernels/ copied to a temporary folder,
+the input a 1k panorama of ../shared/data upsampled 2x by pixel repetition. Both run a copy of the code (bake/, kernels/ copied to a temporary folder,
 PYTHONPATH) so that edits to the checkout do not stop the server mid-run; `CODE=DIR` runs the
 copy in DIR instead (e.g. a `git archive` of an older commit, for a before/after).
 
@@ -12,6 +11,12 @@ copy in DIR instead (e.g. a `git archive` of an older commit, for a before/after
   for: `bake server status`), then RUNS client processes one after the other (best of RUNS):
   wall = the client process's life, CPU = the client's + the request's (the server's cutime +
   cstime: the request is its child).
+
+- cmft (the issue's C++ peer, docs/peers.md), when found ($BAKE_CMFT, else where
+  tools/build_cmft.sh builds it, else the PATH): the same job as RUNS cmft processes after one
+  warm-up (`cmft --input IN --filter none --dstFaceSize 512 --output0params hdr,rgbe,hcross`, best
+  of RUNS; CPU = the child's utime + stime); the worker's and server's times are then also given as
+  ratios to it (< 1: faster than cmft's process).
 
 Outputs are compared with a BAKE_SERVER=off process's (byte-identical). The load average (2
 shared cores) is printed before and after.
@@ -33,6 +38,8 @@ DATA = Path(os.environ.get("BAKE_SHARED_DATA", ROOT.parent / "shared" / "data"))
 RUNS = int(os.environ.get("BENCH_RUNS", "5"))
 PY = sys.executable
 CLIENT = [PY, "-P", "-c", "import sys; sys.argv[0] = 'bake'; from bake.client import main; main()"]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peers import cmft_argv, cmft_commit, find_cmft  # noqa: E402
 
 
 def _cpu_of(pid, children=False):
@@ -117,6 +124,21 @@ def server_rows(env, argv_for):
     return got, st
 
 
+def cmft_rows(cmft, src, tmp):
+    """RUNS cmft processes of the job after one warm-up: [(wall, CPU)]."""
+    got = []
+    for i in range(RUNS + 1):
+        out = tmp / f"c{i}"
+        r0, t0 = os.times(), time.perf_counter()
+        r = subprocess.run(cmft_argv(cmft, src, out, face=512, params="hdr,rgbe,hcross"), capture_output=True, text=True)
+        w, r1 = time.perf_counter() - t0, os.times()
+        if r.returncode or not (tmp / f"c{i}.hdr").is_file():
+            raise RuntimeError(f"cmft failed ({r.returncode}): {r.stdout.strip()[-300:]} {r.stderr.strip()[-300:]}")
+        if i:
+            got.append((w, (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)))
+    return got
+
+
 def main():
     tmp = Path(tempfile.mkdtemp(prefix="bench-ws-"))
     folder = None
@@ -137,21 +159,29 @@ def main():
         w = worker_rows(env, argv_for)
         load_mid = os.getloadavg()
         s, st = server_rows(env, argv_for)
+        cmft = find_cmft()
+        c = cmft_rows(cmft, src, tmp) if cmft else None
         same = all((tmp / f"{n}.hdr").read_bytes() == (tmp / "off.hdr").read_bytes()
                    for n in [f"w{i}" for i in range(RUNS + 1)] + [f"s{i}" for i in range(RUNS + 1)])
         print()
         print("| 2048x1024 .hdr -> 512 hcross .hdr, warm | wall s (best) | CPU s of that run | CPU s min / median | "
-              "wall s, all runs |")
-        print("|---|---:|---:|---:|---|")
-        for name, rows in (("`bake worker` request (round trip)", w), ("`bake server` client process (client + request)", s)):
+              "wall s, all runs | best wall / cmft's | CPU min / cmft's |")
+        print("|---|---:|---:|---:|---|---:|---:|")
+        table = [("`bake worker` request (round trip)", w), ("`bake server` client process (client + request)", s)]
+        if c:
+            table.append((f"cmft process ({cmft_commit(cmft)})", c))
+        for name, rows in table:
             bw, bc = min(rows)
-            cpus = sorted(c for _, c in rows)
+            cpus = sorted(x for _, x in rows)
+            vs = "- | -" if not c else f"{bw / min(c)[0]:.2f}x | {cpus[0] / min(x for _, x in c):.2f}x"
             print(f"| {name} | {bw:.3f} | {bc:.3f} | {cpus[0]:.3f} / {cpus[len(cpus) // 2]:.3f} | "
-                  f"{', '.join(f'{x:.3f}' for x, _ in rows)} |")
+                  f"{', '.join(f'{x:.3f}' for x, _ in rows)} | {vs} |")
+        if not c:
+            print("| cmft process | - (no cmft binary: tools/build_cmft.sh, or BAKE_CMFT=...) | | | | | |")
         print(f"\nserver warm-up: {st.get('warmed_modules')} kernel module(s), {st.get('warmed_plans', '-')} plan(s) "
               f"({(st.get('warmed_plan_bytes') or 0) / 2**20:.1f} MiB); RSS of the parent {st.get('rss_kib', 0) / 1024:.0f} MiB")
         print(f"outputs byte-identical to the BAKE_SERVER=off process: {same}")
-        print(f"load average after the worker: {load_mid[0]:.2f}, after the server: {os.getloadavg()[0]:.2f}")
+        print(f"load average after the worker: {load_mid[0]:.2f}, after the server and cmft: {os.getloadavg()[0]:.2f}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         if folder is not None:

@@ -1,6 +1,6 @@
 """The one cache library: keyed entries, published atomically, verified on every read, bounded.
 
-Three caches use it, each in its own folder of $BAKE_CACHE_DIR (bake.runtime.cache_dir()):
+Three caches use it, each in its own folder of $BAKE_CACHE_DIR (cache_dir() below):
 
     products/    the product graph (bake/pipeline/graph.py): one folder per node, EntryCache
     plans/       shape-only tables (bake/resample/store.py): one mapped file per table, Store
@@ -42,6 +42,15 @@ import zlib
 from pathlib import Path
 
 from bake.errors import BakeError
+
+
+def cache_dir() -> Path:
+    """bake's cache folder: $BAKE_CACHE_DIR, else $XDG_CACHE_HOME/bake, else ~/.cache/bake."""
+    root = os.environ.get("BAKE_CACHE_DIR")
+    if root:
+        return Path(root)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return Path(xdg) / "bake" if xdg else Path.home() / ".cache" / "bake"
 
 STALE_TMP_SECONDS = 3600
 INFO_DIGEST = "info_sha256"  # info.json's own checksum: sha256 of canonical() of the rest of it

@@ -210,7 +210,7 @@ MEMO_ENTRIES = 4096
 
 
 def _memo_file():
-    from bake.runtime import cache_dir
+    from bake.cache import cache_dir
 
     return cache_dir() / "code" / f"imports-{FORMAT}.json"
 

@@ -30,19 +30,14 @@ import threading
 import time
 import uuid
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
+from bake import cache
 
 _lock = threading.Lock()
 _wp = None
 log = logging.getLogger("bake.runtime")
 
 
-def cache_dir() -> Path:
-    root = os.environ.get("BAKE_CACHE_DIR")
-    if root:
-        return Path(root)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return Path(xdg) / "bake" if xdg else Path.home() / ".cache" / "bake"
+cache_dir = cache.cache_dir  # bake's cache folder (bake.cache); warp's kernel cache is its warp/ folder
 
 
 def thread_count() -> int:
@@ -364,6 +359,113 @@ def _guard_kernel_cache(wp):
     module.load = recorded_load
 
 
+# ------------------------------------------------------------------------------ kernels and arrays
+def factory(module, name, *args):
+    """The kernel(s) of `module.name(*args)` (or the kernel `module.name` itself, args empty),
+    through warp; remembered as made by this call, so that their first launch records them for
+    launches without warp (bake.native)."""
+    import importlib
+
+    from bake import native
+
+    warp()
+    obj = getattr(importlib.import_module(module), name)
+    return native.remember(obj if native.is_kernel(obj) else obj(*args), module, name, args)
+
+
+class _WarpFallback:
+    """A kernel of a process without warp that has no usable record (bake.native): warp is
+    imported at its first launch, the factory called, and the numpy arguments wrapped (no copy)
+    in the types the kernel declares. Its launch then records it."""
+
+    def __init__(self, module, name, args, index):
+        self.key = (module, name, tuple(args), index)
+        self.kernel = None
+
+    def get(self):
+        if self.kernel is None:
+            got = factory(self.key[0], self.key[1], *self.key[2])
+            self.kernel = got[self.key[3]] if isinstance(got, tuple) else got
+        return self.kernel
+
+    def warp_args(self, args):
+        from bake import native
+
+        wp, k = warp(), self.get()
+        return [native.to_warp(wp, a.type, v) for a, v in zip(k.adj.args, args)]
+
+
+class WarpArrays:
+    """Kernel arguments as warp arrays over numpy memory and warp structs, launched by warp."""
+
+    native = False
+
+    def empty(self, n, kind):
+        from bake import native
+
+        return self.view(native.host(n, kind), kind)
+
+    def view(self, a, kind):
+        wp = warp()
+        t = {"vec2": wp.vec2, "vec3": wp.vec3, "vec4": wp.vec4, "int32": wp.int32, "float64": wp.float64}.get(kind, float)
+        return wp.array(a, dtype=t, device="cpu", copy=False)
+
+    def numpy(self, a):
+        return a.numpy()
+
+    def struct(self, of, **fields):
+        import importlib
+
+        warp()
+        s = getattr(importlib.import_module(of[0]), of[1])()
+        for k, v in fields.items():
+            setattr(s, k, v)
+        return s
+
+    def kernels(self, module, name, *args):
+        return factory(module, name, *args)
+
+
+class NumpyArrays(WarpArrays):
+    """Kernel arguments as numpy arrays and bake.native.Structs, for a process without warp:
+    each kernel launches from its record (bake.native) or, without one, falls back to warp."""
+
+    native = True
+
+    def view(self, a, kind):
+        return a
+
+    def numpy(self, a):
+        return a
+
+    def struct(self, of, **fields):
+        from bake import native
+
+        return native.Struct(of, **fields)
+
+    def kernels(self, module, name, *args):
+        from bake import native
+
+        n = native.count(module, name, args)
+        if n is None:  # nothing recorded yet: warp's kernels (their launches write the records)
+            return factory(module, name, *args)
+        got = tuple(native.load((module, name, tuple(args), i)) or _WarpFallback(module, name, args, i)
+                    for i in range(max(n, 1)))
+        return got if n else got[0]
+
+
+WARP = WarpArrays()
+NUMPY = NumpyArrays()
+
+
+def arrays_for(native_ok=True):
+    """The array set a caller uses: numpy's where launches without warp are allowed and warp is
+    not imported (bake.native.enabled), else warp's."""
+    from bake import native
+
+    return NUMPY if native_ok and native.enabled() else WARP
+
+
 def launch_split(kernel, n, inputs, threads=None):
     """Launch `kernel` over n items as contiguous chunks, a few per thread.
 
@@ -384,13 +486,30 @@ def launch_many(launches, threads=None, chunks_per_thread=8):
     level of a chain) overlaps the others instead of leaving a core idle at the end of its own
     launch. Every output element is still written by one chunk only: bit-identical for any
     thread count.
+
+    A kernel is a warp kernel, or one of bake.native's (a recorded kernel launched from its
+    object file without warp, with numpy arguments; or one that falls back to warp): the chunks
+    are the same either way. A warp kernel made by bake.native.factory is recorded after its
+    first launch here.
     """
-    wp = warp()
+    from bake import native
+
     launches = [(k, n, inp, float(c)) for k, n, inp, c in launches if n > 0]
+    launches = [(k.get(), n, k.warp_args(inp), c) if isinstance(k, _WarpFallback) else (k, n, inp, c)
+                for k, n, inp, c in launches]
+    wp = warp() if any(not isinstance(k, native.NativeKernel) for k, _, _, _ in launches) else None
+
+    def launch(kernel, count, args):
+        if wp is None or isinstance(kernel, native.NativeKernel):
+            kernel.launch(count, args)
+        else:
+            wp.launch(kernel, dim=count, inputs=args, device="cpu")
+
     threads = thread_count() if threads is None else max(1, threads)
     if threads == 1:
         for kernel, n, inputs, _ in launches:
-            wp.launch(kernel, dim=n, inputs=[*inputs, 0], device="cpu")
+            launch(kernel, n, [*inputs, 0])
+        _record_native(launches, wp)
         return
     total = sum(n * c for _, n, _, c in launches)
     target = max(total / (threads * chunks_per_thread), 1e-30)
@@ -404,14 +523,27 @@ def launch_many(launches, threads=None, chunks_per_thread=8):
 
     def run(job):
         _, kernel, inputs, start, count = job
-        wp.launch(kernel, dim=count, inputs=[*inputs, start], device="cpu")
+        launch(kernel, count, [*inputs, start])
 
     if len(jobs) == 1:
         run(jobs[0])
+        _record_native(launches, wp)
         return
     # Load (compile or read from the cache) each module on this thread first, so the chunk
     # threads do not race to compile it; then every chunk runs in the pool.
-    for kernel in {id(k): k for k, _, _, _ in launches}.values():
-        wp.load_module(kernel.module, device="cpu")
+    if wp is not None:
+        for kernel in {id(k): k for k, _, _, _ in launches if not isinstance(k, native.NativeKernel)}.values():
+            wp.load_module(kernel.module, device="cpu")
     with ThreadPoolExecutor(max_workers=threads) as pool:
         list(pool.map(run, jobs))
+    _record_native(launches, wp)
+
+
+def _record_native(launches, wp):
+    """Record the warp kernels just launched for native launches (bake.native.record)."""
+    if wp is None:
+        return
+    from bake import native
+
+    for kernel in {id(k): k for k, _, _, _ in launches if not isinstance(k, native.NativeKernel)}.values():
+        native.record(kernel, wp)

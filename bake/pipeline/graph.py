@@ -164,6 +164,7 @@ def compute_product(node, env, folder):
     # its extra input files, resolved, beside the settings (keyed by their bytes, not their paths)
     s = {**node.settings, "files": list(node.files)} if node.files else node.settings
     arrays, meta, error = product.build(s, env)
+    error = products.error_of(error)
     stages = meta.pop("seconds", None)  # timings are no part of the entry's value (bake.products)
     _save_npz(folder, arrays)
     # meta twice: as JSON (readable, checked by the entry's digest) and as its text in the product's

@@ -30,7 +30,10 @@ The protocol (`Product`), in the order a config run uses it:
                         meta and the error estimate to info.json). meta["seconds"], if present,
                         holds the build's own timings: the graph moves it out of meta (to the
                         entry's `build_seconds`), so meta is the same for the same inputs; a
-                        command reads it for its --json summary
+                        command reads it for its --json summary. The error may be a function
+                        of no arguments that returns it, when computing it costs time a command
+                        that does not print it should not spend: callers that record it call
+                        `error_of(error)`
     load(arrays, meta)  the product's value from a cache entry (a SpecularChain, a table, ...)
     write(out, arrays, meta, ws, source_label)   its own output file(s) by extension, returning
                         their paths; ws holds the write settings (a config's overrange,
@@ -198,6 +201,11 @@ class BaseProduct:
 
     def __repr__(self):
         return f"<product {self.name}>"
+
+
+def error_of(error):
+    """A build's error estimate, computed now if the build returned it as a function."""
+    return error() if callable(error) else error
 
 
 def mean_error(levels, source):

@@ -8,7 +8,7 @@ import numpy as np
 
 from bake import layouts, runtime
 from bake.resample import store as plan_store
-from bake.resample.chain import build_chain, chain_shape, empty, level_weights, texel_weights
+from bake.resample.chain import build_chain, chain_shape, level_weights, texel_weights
 from bake.envmap import EnvMap
 
 # Sub-samples per source texel side (spacing 1/DENSITY of a source texel), and the most
@@ -38,11 +38,14 @@ _plans = OrderedDict()
 _plans_lock = threading.Lock()
 
 
+# kernels/resample.py's ONE_TAP, pack_code(face, 1, 1, 0, 0) without its face, here so that a plan
+# read from disk is checked without importing warp (tests/test_native.py holds the two equal)
+ONE_TAP = (1 << 3) | (1 << 11)
+
+
 def several_taps(code):
     """Which texels of a plan's codes read more than one tap (or a second level): every fast-path
-    code but a one-tap one (kernels/resample.py ONE_TAP)."""
-    from bake.kernels.resample import ONE_TAP
-
+    code but a one-tap one (ONE_TAP)."""
     return (code >= 0) & ((code & ~7) != ONE_TAP)
 
 
@@ -54,11 +57,11 @@ class Plan:
     row `start` holds. Read-only once built, shared between threads; the same arrays are what is
     kept on disk (bake/resample/store.py), so reading a plan back is one read per array."""
 
+    KINDS = {"code": "int32", "start": "vec2", "side_a": "vec4", "side_b": "vec4"}
+
     def __init__(self, code, start, side_a, side_b):
-        wp = runtime.warp()
-        view = lambda a, t: wp.array(a, dtype=t, device="cpu", copy=False)  # noqa: E731
         self.arrays = {"code": code, "start": start, "side_a": side_a, "side_b": side_b}
-        self._args = [view(code, wp.int32), view(start, wp.vec2), view(side_a, wp.vec4), view(side_b, wp.vec4)]
+        self._args = {}  # per array set (bake.runtime.WARP / NUMPY): the kernel arguments over these arrays
         self.nbytes = sum(a.nbytes for a in self.arrays.values())
         self.unsaved = None  # the key under which it is still to be written to disk
 
@@ -96,33 +99,34 @@ class Plan:
             return None
         return Plan(code, got["start"], got["side_a"], got["side_b"])
 
-    def args(self):
-        return list(self._args)
+    def args(self, arrays=runtime.WARP):
+        got = self._args.get(arrays.native)
+        if got is None:
+            got = self._args[arrays.native] = [arrays.view(self.arrays[k], t) for k, t in self.KINDS.items()]
+        return list(got)
 
 
 def plan_key(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int):
     return (env.layout, env.faces, env.height, env.width, to, int(size), float(density), int(n_max), int(levels))
 
 
-def make_plan(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, shape=None) -> Plan:
+def make_plan(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, shape=None,
+              arrays=runtime.WARP) -> Plan:
     """The resampling plan from `env`'s shape to `to` at `size`, built by the plan kernel on
     all cores (shape: the source chain, or one without texels from chain_shape)."""
-    wp = runtime.warp()
-    from bake.kernels.resample import make_resample
-
+    plan, _, _ = arrays.kernels("bake.kernels.resample", "make_resample", env.layout, to)
     lay = layouts.get(to)
     h, w = lay.face_shape(size)
     n = lay.faces * h * w
-    plan, _, _ = make_resample(env.layout, to)
     if shape is None:
-        shape = chain_shape(env.layout, env.faces, env.height, env.width)
+        shape = chain_shape(env.layout, env.faces, env.height, env.width, arrays=arrays)
     bands = lay.faces * -(-h // PLAN_BAND)
-    scratch = empty(bands * 2 * (w + 1), wp.vec3)
-    code, start, steps, blend = empty(n, wp.int32), empty(n, wp.vec2), empty(n, wp.vec4), empty(n, float)
+    scratch = arrays.empty(bands * 2 * (w + 1), "vec3")
+    code, start, steps, blend = (arrays.empty(n, k) for k in ("int32", "vec2", "vec4", "float32"))
     src_texels = float(env.width * env.height)
     args = [shape, scratch, src_texels, w, h, float(density), int(n_max), PLAN_BAND, code, start, steps, blend]
     runtime.launch_split(plan, bands, args)
-    return Plan.compact(code.numpy(), start.numpy(), steps.numpy(), blend.numpy())
+    return Plan.compact(*(arrays.numpy(a) for a in (code, start, steps, blend)))
 
 
 def cached_plan(env: EnvMap, to: str, size: int, density: float, n_max: int, levels: int, build):
@@ -192,17 +196,19 @@ def clear_plans():
 
 
 def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: int = N_MAX, chain=None, refine=True) -> EnvMap:
-    """`env` in layout `to` at `size` (face width; lat-long: the full width)."""
+    """`env` in layout `to` at `size` (face width; lat-long: the full width).
+
+    In a process that has not imported warp, the kernels run from warp's kernel cache without
+    importing it where an earlier run recorded them (bake.native: the same object code, the same
+    bits); `chain` (a warp Chain) means warp's."""
     from bake.gates import budget
 
     budget.check_layout_size(to, size, "--size", f"a {to} map of size {size}")  # before any allocation
-    wp = runtime.warp()
-    from bake.kernels.resample import make_resample
-
+    arrays = runtime.arrays_for(native_ok=chain is None)
     lay = layouts.get(to)
     h, w = lay.face_shape(size)
     n = lay.faces * h * w
-    plan_kernel, kernel, ring = make_resample(env.layout, to)
+    plan_kernel, kernel, ring = arrays.kernels("bake.kernels.resample", "make_resample", env.layout, to)
     if chain is not None:
         ch = chain
         plan = cached_plan(env, to, size, density, n_max, ch.levels, lambda: make_plan(env, to, size, density, n_max, shape=ch))
@@ -212,42 +218,50 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
         # texels: get them (when none is kept for these shapes) while the chain is built, so
         # the cores stay busy through the chain's small single-thread levels. Each launch
         # writes its own outputs from one thread per element, so the bits do not change.
-        shape = chain_shape(env.layout, env.faces, env.height, env.width)
-        wp.load_module(plan_kernel.module, device="cpu")  # compile (or load) here, not in the thread
+        shape = chain_shape(env.layout, env.faces, env.height, env.width, arrays=arrays)
+        if not arrays.native:
+            wp = runtime.warp()
+            wp.load_module(plan_kernel.module, device="cpu")  # compile (or load) here, not in the thread
+
+        def build_plan():
+            return make_plan(env, to, size, density, n_max, shape=shape, arrays=arrays)
 
         with ThreadPoolExecutor(max_workers=3) as pool:
-            job = pool.submit(cached_plan, env, to, size, density, n_max, shape.levels, lambda: make_plan(env, to, size, density, n_max, shape=shape))
+            job = pool.submit(cached_plan, env, to, size, density, n_max, shape.levels, build_plan)
             omega_job = pool.submit(texel_weights, to, h, w)
             # the chain's level weights while its level 0 is copied
             weights = pool.submit(level_weights, env.layout, env.faces, env.height, env.width)
-            ch = build_chain(env, weights=weights)
+            ch = build_chain(env, weights=weights, arrays=arrays)
             plan, omega = job.result(), omega_job.result()
-    out = empty(n, wp.vec3)
+    omega_host = omega
+    omega = arrays.view(omega, "float32")
+    out = arrays.empty(n, "vec3")
     rows = lay.faces * h
-    row_power, row_max = empty(rows, wp.float64), empty(rows, float)
+    row_power, row_max = arrays.empty(rows, "float64"), arrays.empty(rows, "float32")
     src_texels = float(env.width * env.height)
-    everything = wp.zeros(0, dtype=wp.int32, device="cpu")
-    common = [ch, src_texels, w, h, float(density), int(n_max), *plan.args()]
+    everything = arrays.view(np.zeros(0, np.int32), "int32")
+    common = [ch, src_texels, w, h, float(density), int(n_max), *plan.args(arrays)]
     runtime.launch_split(kernel, rows, [*common, everything, omega, out, row_power, row_max])
+    out_host = arrays.numpy(out)
     if refine and density < REFINE_DENSITY:
         # hot: a large share of the total, and well above the average texel (a sun, not a sky);
         # only the rows whose largest texel passes are looked at texel by texel, with the
         # kernel's float32 expression
-        total = row_power.numpy().sum()
+        total = arrays.numpy(row_power).sum()
         limit = max(REFINE_SHARE * total, REFINE_CONTRAST * total / n)
-        cand = np.nonzero(row_max.numpy() > limit)[0]
+        cand = np.nonzero(arrays.numpy(row_max) > limit)[0]
         hot = np.zeros(0, np.int32)
         if cand.size:
-            c = out.numpy().reshape(rows, w, 3)[cand]
-            power = omega.numpy().reshape(rows, w)[cand] * ((np.abs(c[..., 0]) + np.abs(c[..., 1])) + np.abs(c[..., 2]))
+            c = out_host.reshape(rows, w, 3)[cand]
+            power = omega_host.reshape(rows, w)[cand] * ((np.abs(c[..., 0]) + np.abs(c[..., 1])) + np.abs(c[..., 2]))
             ri, xi = np.nonzero(power > limit)
             hot = (cand[ri] * w + xi).astype(np.int32)
         if hot.size:
             # with the texels around them whose reads reach the same source texels, so that the
             # hot source texels are summed by tiling box filters only
-            near = wp.empty(hot.size * (2 * RING_MAX + 1) ** 2, dtype=wp.int32, device="cpu")
-            runtime.launch_split(ring, int(hot.size), [wp.array(hot, dtype=wp.int32, device="cpu"), src_texels, w, h, RING_MAX, near])
-            hot = np.unique(near.numpy())
+            near = arrays.empty(hot.size * (2 * RING_MAX + 1) ** 2, "int32")
+            runtime.launch_split(ring, int(hot.size), [arrays.view(hot, "int32"), src_texels, w, h, RING_MAX, near])
+            hot = np.unique(arrays.numpy(near))
             hot = hot[hot >= 0].astype(np.int32)
             # The refinement costs about (density^2 x source texels under the hot texels): keep
             # it within REFINE_BUDGET sub-samples by lowering its density if need be.
@@ -255,11 +269,11 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
             cost = hot.size * src_per_texel * REFINE_DENSITY**2
             dens = REFINE_DENSITY * min(1.0, np.sqrt(REFINE_BUDGET / max(cost, 1.0)))
             if dens > density:
-                todo = wp.array(hot, dtype=wp.int32, device="cpu")
-                refined = [ch, src_texels, w, h, float(dens), REFINE_N_MAX, *plan.args()]
+                todo = arrays.view(hot, "int32")
+                refined = [ch, src_texels, w, h, float(dens), REFINE_N_MAX, *plan.args(arrays)]
                 runtime.launch_split(kernel, int(hot.size), [*refined, todo, omega, out, row_power, row_max])
     plan.save()
-    data = out.numpy().reshape(lay.faces, h, w, 3)
+    data = out_host.reshape(lay.faces, h, w, 3)
     return EnvMap(to, data, dict(env.meta))
 
 

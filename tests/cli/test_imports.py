@@ -35,9 +35,9 @@ CASES = [
 ]
 
 
-def probe(argv, cwd):
+def probe(argv, cwd, env=None):
     p = subprocess.run([sys.executable, "-c", PROBE, *argv], cwd=cwd, capture_output=True, text=True, timeout=120,
-                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+                       env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
     line = next(ln for ln in reversed(p.stderr.splitlines()) if ln.startswith("PROBE "))
     return json.loads(line[len("PROBE "):])
 
@@ -50,6 +50,8 @@ def test_command_does_not_import_warp(argv, tmp_path):
 
 
 def test_the_probe_sees_warp_when_a_command_uses_it(tmp_path):
-    """The same probe on a command that runs kernels does list warp (the test above can fail)."""
-    got = probe(["convert", "procedural:uniform:size=8", str(tmp_path / "o.exr"), "--to", "cube", "--size", "4"], tmp_path)
+    """The same probe on a command that runs kernels does list warp (the test above can fail):
+    convert with its native launches off (bake.native; tests/test_native.py has them on)."""
+    got = probe(["convert", "procedural:uniform:size=8", str(tmp_path / "o.exr"), "--to", "cube", "--size", "4"], tmp_path,
+                {"BAKE_NATIVE": "off"})
     assert got["code"] in (0, None) and "warp" in got["mods"], got

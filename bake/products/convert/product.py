@@ -101,7 +101,11 @@ class Convert(BaseProduct):
         layout = layout_of(s["to"])
         out = resample(env, layout, s["size"], density=s.get("density", DENSITY))
         meta = {"layout": layout, "to": s["to"], "size": s["size"]}
-        error = {"metric": "relative change of the sphere-mean luminance", "value": mean_error([out], env)[0]}
+        # the two sphere means (~70 ms for a 2k map) only where the error is recorded (a config
+        # run's cache entry), not for a command that does not print it (bake.products: build)
+        def error():
+            return {"metric": "relative change of the sphere-mean luminance", "value": mean_error([out], env)[0]}
+
         return {"data": out.data}, meta, error
 
     def load(self, arrays, meta):

@@ -171,3 +171,13 @@ def test_array_packing_refuses_what_the_kernel_would_misread():
         native._pack_array(native.ArrayT(), spec, np.zeros((5, 4), np.float32), [])  # 16-byte elements
     with pytest.raises(TypeError):
         native._pack_array(native.ArrayT(), spec, np.zeros((3, 5), np.float32).T, [])  # elements not contiguous
+
+
+@pytest.mark.parametrize("basis", ["sh2", "sh4"])
+def test_native_sh_projection_gives_warps_bytes(basis, cache, tmp_path):
+    """`bake irradiance` of a lat-long (the per-row Fourier kernel, 2D and 3D array arguments)."""
+    by_warp, by_native = tmp_path / "warp.json", tmp_path / "native.json"
+    src = "procedural:sky:size=128"
+    assert run(["irradiance", src, by_warp, "--basis", basis], cache, BAKE_NATIVE="off")["warp"]
+    assert not run(["irradiance", src, by_native, "--basis", basis], cache)["warp"]
+    assert by_native.read_bytes() == by_warp.read_bytes()

@@ -300,19 +300,21 @@ def latlong_fourier_tables(h, w, order, M):
 def _project_latlong(env: EnvMap, order, Mnp):
     """sum_t Y_i(M d_t) L_t omega_t of a lat-long map by per-row Fourier sums (see
     `latlong_fourier_tables`): no direction table, no frame multiply in the kernel."""
-    wp = runtime.warp()
-    from bake.kernels.sh import make_project_latlong
-
     h, w = env.height, env.width
     n, cos_t, sin_t, W = latlong_fourier_tables(h, w, order, Mnp)
-    kernel = make_project_latlong(n)
-    rad = wp.array(env.data.reshape(h, w, 3), dtype=wp.vec3, device="cpu", copy=False)
-    out = wp.empty((h, 2 * n + 1, 3), dtype=wp.float64, device="cpu")
-    ca = wp.array(cos_t, dtype=wp.float64, device="cpu", copy=False)
-    sa = wp.array(sin_t, dtype=wp.float64, device="cpu", copy=False)
-    runtime.launch_split(kernel, h, [rad, ca, sa, out])
+    # numpy arguments: launched from the kernel's record without importing warp where a process
+    # has not (bake.native), else wrapped for warp without a copy
+    arrays = runtime.arrays_for()
+    kernel = arrays.kernels("bake.kernels.sh", "make_project_latlong", n)
+    out = np.empty((h, 2 * n + 1, 3), np.float64)
+    args = [np.ascontiguousarray(env.data.reshape(h, w, 3)), cos_t, sin_t, out]
+    if not arrays.native:
+        wp = runtime.warp()
+        args = [wp.array(args[0], dtype=wp.vec3, device="cpu", copy=False),
+                *(wp.array(a, dtype=wp.float64, device="cpu", copy=False) for a in args[1:])]
+    runtime.launch_split(kernel, h, args)
     # float64 sum over rows in a fixed order: the same bits for any thread count
-    return np.einsum("rik,rkc->ic", W, out.numpy())
+    return np.einsum("rik,rkc->ic", W, out)
 
 
 def project(env: EnvMap, basis: str, n: int, frame="yup", params=None):

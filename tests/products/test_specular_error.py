@@ -423,36 +423,33 @@ def test_reference_quadrature_is_far_below_the_error_it_measures():
     assert ref.relative_rms_difference(fine, centre, w) <= 0.0015
 
 
-# Where the estimate misses (measured, 32 chain from a 64 source): at production level 1 (r 0.2,
-# a lobe ~3 texels wide) of the two environments whose light is almost all in exact lights, at
-# ~1e-4, where the chain and the texel-centre reference differ in a way no pass of the estimate
-# sees (measured with 128 seeds: the chain's expectation, its noise and its bias; docs/specular.md):
-# the chain divides each light by the exact int W, the reference by its own centre-rule sum
-# sum_j W(n.l_j) omega_j, off by -0.02 .. +0.12 % per texel here (a constant source keeps the
-# reference exact: it is not the worse quadrature, its difference from a 4x4-sub-point quadrature
-# of the same texels is smaller than with int W), and mip 0's bilinear reconstruction of what is
-# left (spot1Lux: two clamped texels) is not the texel-centre sum. Holds at draft and
-# --max-error; without a spot check there is nothing to catch it. (kloofendal_overcast's draft
-# level 1, 2.87 % measured against 1.86 %, holds since the down probe, 2.51 %: the blur of
-# texel-scale detail grows as the footprint's width, not its area. st_fagans_interior's max_error
-# level 1 holds since every lamp texel is a light: issue 15.)
-KNOWN_MISSES = {
-    # 0.0157 % from the lights' normaliser alone (bias 0.0127 %, of it 0.004 % blur; noise 0.0039 %)
-    "latlong/studio_small_09_1k.hdr": "production level 1: measured 0.013 %, estimated 0.0070 % (1.9x): the lights' "
-                                      "normaliser, int W against the reference's centre-rule sum",
-    # bias 0.014 % (of it 0.008-0.010 % blur), noise 0.018 % in a few texels at the lamp, of which the
-    # 1024-texel replica subset of this 1536-texel level reads 0.0097 %
-    "synthetic/spot1Lux.hdr": "production level 1: measured 0.026 %, estimated 0.013 % (2x): the lamp's few "
-                              "texels of noise and mip 0's bilinear reconstruction",
-}
+# Where the estimate used to miss (measured, 32 chain from a 64 source), both at production level 1
+# (r 0.2, a lobe ~3 texels wide) of the two environments whose light is almost all in exact lights,
+# at ~1e-4, and why each holds now (session 8; docs/specular.md "The last two estimate misses"):
+# - latlong/studio_small_09_1k.hdr: measured 0.0131 %, estimated 0.0070 % (1.88x). The chain divides
+#   each exact light by the exact int W, the reference by its own texel-centre sum C(n) = sum_j
+#   W(n.l_j) omega_j (off by -0.02 .. +0.12 % per texel here); that difference, 0.0157 % over the
+#   level, was the whole miss (the measured error less it: 0.0067 %). It is deterministic, so no
+#   replica or probe sees it; the estimate now computes it (normaliser.py: e_norm from each texel's
+#   light part a(n) and 1 - N / C(n) at the replica subset, C - N from the source texels within six
+#   lobe half-widths): 0.0151 %, estimate 0.0162 % (0.81x). (The reference's normaliser stays: a
+#   constant source keeps it exact, and its difference from a 4x4-sub-point quadrature of the same
+#   texels is smaller than with int W; the chain's would need C(n) per output texel, O(source).)
+# - synthetic/spot1Lux.hdr: measured 0.0259 %, estimated 0.0132 % (1.96x). The noise sits in the few
+#   texels whose lobe reaches the lamp's clamped texels: 0.018 % over the level, of which the
+#   1024-texel replica subset of the 1536 read 0.0097 %. A narrow lobe's level of at most
+#   REPLICA_WHOLE (1536) texels is now its own replica subset: noise 0.0226 %, estimate 0.0251 %
+#   (1.03x). (What is left of the bias of mip 0's bilinear reconstruction of its two clamped texels,
+#   ~0.01 %, stays unmodelled; it no longer decides the bound.)
+# Both hold at draft and --max-error too. (kloofendal_overcast's draft level 1, 2.87 % measured against
+# 1.86 %, holds since the down probe, 2.51 %: the blur of texel-scale detail grows as the footprint's
+# width, not its area. st_fagans_interior's max_error level 1 holds since every lamp texel is a light:
+# issue 15.) No environment is a known miss: the test passes strictly for every one.
 
 
 @pytest.mark.slow  # ~2-4 s per environment: the exact convolution of a 32 chain from a 64 source
 @pytest.mark.data
-@pytest.mark.parametrize("name", [
-    "procedural:sky", "sky+sun",
-    *(pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=KNOWN_MISSES[n])) if n in KNOWN_MISSES else n
-      for n in _panoramas())])
+@pytest.mark.parametrize("name", ["procedural:sky", "sky+sun", *_panoramas()])
 def test_estimate_bounds_measured_error_every_environment(name):
     src = _source(name, 64)
     exact = S.prefilter(src, 32, quality="reference")

@@ -168,6 +168,12 @@ REPLICA_TEXELS = 1024  # texels of a level's replica subset (all of a smaller le
 # over j still has the expectation 2 Var X.
 REPLICA_PASSES_MAX = 2
 REPLICA_SEED = 0x7E71CA  # + level index (+ 64 j): never one of the output seeds (0x5EED + level)
+# A narrow lobe's level (narrow_lobe: level 1 of a 32 chain from a 64 source) of at most REPLICA_WHOLE
+# texels is its own replica subset: there a lamp's noise sits in the few texels whose lobe reaches it,
+# and a subset can miss them (spot1Lux, production level 1 of 1536 texels: the 1024-texel subset read
+# 0.0097 % of the level's 0.018 % noise; the whole level 0.023 %). Wider lobes spread it over many
+# texels, and larger levels keep REPLICA_TEXELS (their cost: a 256 chain's level 1 has 98304 texels).
+REPLICA_WHOLE = 1536
 
 
 def replica_passes(n):
@@ -175,14 +181,15 @@ def replica_passes(n):
     return int(min(REPLICA_PASSES_MAX, max(1, REPLICA_TEXELS // n)))
 
 
-def replica_texels(n, size=None):
+def replica_texels(n, size=None, whole=False):
     """The replica subset of a level of n texels: m = min(n, size or REPLICA_TEXELS) flat texel
-    indices, increasing, the same for every run. All of a level no larger; else the golden-ratio
+    indices, increasing, the same for every run (with `whole`, a narrow lobe's level, and no `size`:
+    all of a level of at most REPLICA_WHOLE texels). All of a level no larger; else the golden-ratio
     (R1) sequence floor(n frac(1/2 + j / phi)) (Roberts 2018), whose columns and rows are spread
     over the face -- evenly strided indices are not: a stride that is a multiple of the face
     width (6144 / 32 = 192) puts every texel of the subset in one column."""
     m = min(n, size or REPLICA_TEXELS)
-    if m == n:
+    if m == n or (whole and size is None and n <= REPLICA_WHOLE):
         return np.arange(n, dtype=np.int32)
     g = 0.6180339887498949  # 1 / phi
     idx = np.floor(n * np.mod(0.5 + g * np.arange(m, dtype=np.float64), 1.0)).astype(np.int64)
@@ -329,12 +336,13 @@ def spot_floor(data, exact, replica, probe, index, spot, omega, down=None, repli
     return float(np.sqrt(max(0.0, float(np.sum(t))) / den))
 
 
-def level_error(noise, blur, floor, cut=0.0):
-    """The level's estimated relative RMSE: sqrt(e_noise^2 + e_blur^2 + max(floor, e_cut)^2).
-    e_cut is the light cut's own error (cut_error), exact at the replica subset; the spot check's
-    floor, where there is one, is measured against the exact convolution and so holds the cut's
-    error at its own texels already: the larger of the two stands, not their sum."""
-    rest = max(floor, cut)
+def level_error(noise, blur, floor, cut=0.0, norm=0.0):
+    """The level's estimated relative RMSE: sqrt(e_noise^2 + e_blur^2 + max(floor, |e_cut, e_norm|)^2).
+    e_cut is the light cut's own error (cut_error), exact at the replica subset; e_norm the lights'
+    normaliser against the exact convolution's (normaliser.py: int W against its texel-centre sum),
+    deterministic, at the replica subset too; the spot check's floor, where there is one, is measured
+    against the exact convolution and so holds both at its own texels already: the larger stands."""
+    rest = max(floor, float(np.hypot(cut, norm)))
     return float(np.sqrt(noise * noise + blur * blur + rest * rest))
 
 
@@ -782,6 +790,7 @@ def prefilter(
     wp = runtime.warp()
     from bake.resample.chain import build_chain
     from bake.kernels.prefilter import make_exact, make_filtered, region_table, uniform_regions
+    from bake.products.specular import normaliser
     from bake.resample import resample
 
     if layout not in LAYOUTS:
@@ -896,6 +905,21 @@ def prefilter(
         return args, int(np.ceil(np.mean(count))), diff
 
     cuts = {}  # level -> its light arguments (the same for every pass and re-run)
+    normalisers, norms, source_grids = {}, {}, []  # level -> its normaliser term (normaliser.py), its e_norm
+
+    def normaliser_for(lev, index, h, w):
+        """The level's lights' normaliser term (normaliser.LevelNormaliser), on narrow GGX lobes with
+        exact lights (the down probes' levels), else None; kept for the level's re-runs."""
+        if lev not in normalisers:
+            alpha, use_lights, inv_norm, _ = plan[lev]
+            normalisers[lev] = None
+            if normaliser.NORM_TERM and lobe == "ggx" and use_lights and cuts[lev][1] > 0 and narrow_lobe(lobe, alpha, texel_mean):
+                if not source_grids:
+                    source_grids.append(normaliser.SourceGrid(layout, src.height, src.width, src.solid_angles()))
+                normalisers[lev] = normaliser.LevelNormaliser(
+                    source_grids[0], layout, h, w, index, alpha, 1.0 / inv_norm, lobe_half_width(lobe, alpha),
+                    [a.numpy() if hasattr(a, "numpy") else a for a in cuts[lev][0]])
+        return normalisers[lev]
     # --regions face under --max-error: the levels with a count per region (regions.py), and
     # after each run their per-region shares of the estimate
     split = {}
@@ -933,7 +957,7 @@ def prefilter(
             alpha, use_lights, inv_norm, spot = plan[lev]
             h, w = lay.face_shape(sizes[lev])
             n = lay.faces * h * w
-            index = replica_texels(n)
+            index = replica_texels(n, whole=narrow_lobe(lobe, alpha, texel_mean))
             out = wp.zeros(n, dtype=wp.vec3, device="cpu")
             passes = replica_passes(n)
             reps = [wp.zeros(len(index), dtype=wp.vec3, device="cpu") for _ in range(passes)]
@@ -993,6 +1017,8 @@ def prefilter(
                                                       index, omega)
             res[lev] = (data, replica_noise(data, rep, index, omega), blur_bias(data, probe, index, omega, rep, down, rdown),
                         floor, spot_out is not None, cut)
+            if normaliser_for(lev, index, h, w) is not None:  # (gated by the rest of the estimate: normaliser.py)
+                norms[lev] = normalisers[lev].error(data, omega, level_error(*res[lev][1:4], cut or 0.0))
             if split.get(lev):  # the allocation's per-region shares of this run's estimate (regions.py)
                 split[lev] = region_parts(data, rep, probe, index, omega, region_grid(layout, h, w), h, w,
                                           cut=None if diff is None else data.reshape(-1, 3)[index] - diff.numpy())
@@ -1041,7 +1067,7 @@ def prefilter(
             for lev, (data, noise, blur, floor, spot, cut) in res.items():
                 n = todo[lev]
                 done[lev] = (n, data, noise, blur, floor, spot, cut)
-                e = level_error(noise, blur, floor, cut or 0.0)
+                e = level_error(noise, blur, floor, cut or 0.0, norms.get(lev, 0.0))
                 # (a non-finite estimate -- NaN radiance -- buys no samples: the writer refuses it)
                 if bound is None or not np.isfinite(e) or e <= bound or np.min(n) >= cap or attempt == MAX_ERROR_RERUNS:
                     continue
@@ -1051,7 +1077,7 @@ def prefilter(
                 # measured again at the next count, and a level still short at the cap is warned of.
                 # (the light cut's error does not fall with S: counted with them, it asks for more
                 # samples than needed, never fewer; at eps 1/16 it is < 0.1 % on the bench panoramas)
-                b2 = blur * blur + max(floor, cut or 0.0) ** 2
+                b2 = blur * blur + max(floor, float(np.hypot(cut or 0.0, norms.get(lev, 0.0)))) ** 2
                 e2 = bound * bound
                 x = 2.0 * e2 / (noise * noise + np.sqrt(noise ** 4 + 4.0 * b2 * e2))
                 need = int(np.ceil(n / x * MAX_ERROR_MARGIN)) if np.ndim(n) == 0 else 0
@@ -1079,8 +1105,10 @@ def prefilter(
             n = int(round(float(np.sum(t * n) / np.sum(t))))
         counts[lev] = n
         out_levels[lev] = EnvMap(layout, data, dict(env.meta))
-        errors[lev] = round(level_error(noise, blur, floor, cut or 0.0), 6)  # as recorded (meta, files, warning)
+        errors[lev] = round(level_error(noise, blur, floor, cut or 0.0, norms.get(lev, 0.0)), 6)  # as recorded
         parts[lev] = {"noise": round(noise, 6), "blur": round(blur, 6)}
+        if normalisers.get(lev) is not None:  # (0 where the gate left it out)
+            parts[lev]["norm"] = round(norms[lev], 6)
         if cut is not None:
             parts[lev]["cut"] = round(cut, 6)
         if spot:

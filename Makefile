@@ -10,6 +10,9 @@ install: .venv/installed
 	python3 -m venv .venv
 	.venv/bin/pip install -q --upgrade pip
 	.venv/bin/pip install -q -e '.[test,bench,dask,report]'
+	# the editable install's modules compiled once, as pip compiles a wheel's: without their .pyc
+	# (PYTHONDONTWRITEBYTECODE set, a read-only checkout) every process compiles ~50 of them, ~0.1 s
+	$(PY) -m compileall -q bake kernels
 	$(BAKE) warmup
 	touch $@
 

@@ -41,8 +41,18 @@ process rows. The load average is printed before and after. Ratios: the peer's t
 (> 1: bake faster). The last table puts every way of running a job side by side, as ratios to
 cmft's process (< 1: faster than cmft).
 
+Radiance (only with BENCH_RADIANCE=N: best of N runs; cmft takes ~1 min a run here): `bake
+specular` of a 1k panorama at 256 (GGX, production preset, rgba16f .dds, 9 mips) beside cmft's
+radiance filter of the same panorama (`--filter radiance --srcFaceSize 256 --dstFaceSize 256
+--excludeBase false --mipCount 9 --glossScale 10 --glossBias 1 --lightingModel blinnbrdf
+--useOpenCL false --numCpuProcessingThreads <cores>`, dds,rgba16f,cubemap). Time only: cmft's
+lobe is a cosine power (Blinn-Phong here, exponent 2^(10 g + 1) / 4 + 1 at glossiness g = 1 -
+mip / 8), integrated exactly over the texels inside the lobe's angle; bake's is GGX, importance
+sampled; no mapping between the two is applied, so their outputs are not compared.
+
   .venv/bin/python bench/bench_process.py      (BENCH_RUNS, default 5; BENCH_ASSETS, default 50;
-                                               CODE=DIR runs a copy of bake/ and kernels/ in DIR)
+                                               CODE=DIR runs a copy of bake/ and kernels/ in DIR;
+                                               BENCH_RADIANCE=N adds the radiance rows)
 """
 
 import json
@@ -270,6 +280,28 @@ def ratio(a, b):
     return "-" if a is None or b is None else f"{a / b:.2f}x"
 
 
+def radiance_rows(cmft, pano, tmp, runs):
+    """`bake specular` 256 vs cmft's radiance filter 256 (9 mips) as whole processes, best of runs."""
+    cores = str(os.cpu_count() or 1)
+    spec = [*BAKE, "specular", str(pano), str(tmp / "b_spec.dds"), "--size", "256", "--format", "rgba16f"]
+    rad = [*cmft_argv(cmft, pano, tmp / "c_rad", filter_="radiance", face=256, params="dds,rgba16f,cubemap"),
+           "--srcFaceSize", "256", "--excludeBase", "false", "--mipCount", "9", "--glossScale", "10",
+           "--glossBias", "1", "--lightingModel", "blinnbrdf", "--useOpenCL", "false",
+           "--numCpuProcessingThreads", cores]
+    subprocess.run(spec, check=True, capture_output=True)  # warm: kernels, page cache
+    bw, bc = best(spec, runs)
+    cw, cc = best(rad, runs)
+    size = (tmp / "c_rad.dds").stat().st_size
+    if size < 6 * 256 * 256 * 8:  # at least mip 0 of a 256 rgba16f cube
+        raise SystemExit(f"bench: cmft's c_rad.dds is {size} bytes (expected a 256 rgba16f cube with mips)")
+    print()
+    print(f"| radiance of a 1k panorama, 256 cube, 9 mips, best of {runs} | seconds (CPU) | cmft / bake |")
+    print("|---|---:|---:|")
+    print(f"| `bake specular --size 256` (GGX, production, {cores} threads) | {bw:.2f} ({bc:.1f}) | 1.00x |")
+    print(f"| cmft `--filter radiance` (blinnbrdf, glossScale 10, glossBias 1, {cores} threads) | {cw:.2f} ({cc:.1f}) | "
+          f"{ratio(cw, bw)} ({ratio(cc, bc)} CPU) |")
+
+
 def check_cmft(tmp):
     """The outputs of the warm-up cmft runs have the sizes the jobs ask for: a command line cmft
     understood differently (it ignores unknown options) fails here, before anything is timed."""
@@ -450,6 +482,8 @@ def main():
         print(f"\noutputs of the worker and of the processes byte-identical: {same}")
         srv = server_rows(jobs, labels, rows, commands, tmp, t_procs, c_procs, peer, t_cmft, c_cmft)
         side_by_side(labels, rows, peer, srv, (t_procs, c_procs, t_worker, c_worker, t_cmft, c_cmft))
+        if cmft and int(os.environ.get("BENCH_RADIANCE", "0")) > 0:
+            radiance_rows(cmft, panos[0], tmp, int(os.environ["BENCH_RADIANCE"]))
         print(f"\ncmft: {cmft + ' (' + cmft_commit(cmft) + ')' if cmft else 'not found (BAKE_CMFT, <bake cache>/peers/cmft/cmft, PATH; build it with tools/build_cmft.sh): columns left out'}")
         print(f"load average after: {os.getloadavg()[0]:.1f}")
     finally:

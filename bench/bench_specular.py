@@ -7,6 +7,7 @@ exact convolution, plain (unfiltered) importance sampling at equal error, and th
                                    [--ref-cache DIR] [--no-plain] [--no-process]
                                    [--class-panoramas NAME ...] [--only-classes]
                                    [--class-methods NAME ...]
+                                   [--only-cost] [--cost-panorama NAME] [--cost-rounds 5]
 
 Time: the full chain at --size from the panorama resampled to a --size cube (kernel seconds as
 `prefilter` reports them, the kernels' CPU seconds over all threads -- half of it is the kernel
@@ -30,6 +31,14 @@ light read through the light cut (the default), each with its kernel CPU seconds
 building the lights' tree and every level's cut (numpy, one thread, outside the kernel time) and
 the chain's own error estimate per level (no reference: the 256 exact convolution is too slow for
 a bench; docs/specular.md has the measured figures).
+
+Cost (--only-cost: this section alone; --cost-panorama, default empty_warehouse_01_1k; --cost-
+rounds, default 5): the production --size chain with the cap of 64 lights and no guard (the method
+of before issue 15) against the chain as bake runs it (every bright texel a light, through the
+light cut), alternated round by round with the order swapping: kernel CPU-s and wall s per round,
+the cut's numpy seconds (the lights' tree and every level's cut, main thread, inside the kernel
+window), the load average; medians, minima and the ratios cut / cap (docs/specular.md, "Cost of
+the light cut on interiors (session 8)").
 
 Per class (--class-panoramas, default one panorama per class of docs/specular.md "Error against
 time per class": venice_sunset_1k (sky; procedural:sky when absent), quarry_01_1k (sun),
@@ -214,9 +223,11 @@ def bench_lights(name, args):
 def light_reads(big, ch):
     """(M light evaluations of the output pass of levels 1.., M of the cut-error pass): with more
     than S.MAX_LIGHTS lights, the light cut's entries per tile x the tile's texels, and the cut-
-    error pass's every light at each texel of the level's replica subset; else every light at
-    every texel and no cut-error pass. A load-free count of the lights' part of the kernel work
-    (the samples: ~12.5 M reads for the production 256 chain)."""
+    error pass's every light at each of the level's S.CUT_ERROR_TEXELS texels (the first pass: a
+    level where the cut is a material part of the estimate is completed to the replica subset,
+    not counted here); else every light at every texel and no cut-error pass. A load-free count
+    of the lights' part of the kernel work (the samples: ~12.5 M reads for the production 256
+    chain)."""
     _, ldir, lrad, lidx = S.split_lights(big, max_lights=S.LIGHTS_CAP, with_index=True)
     texels = [6 * lev.height * lev.width for lev in ch.levels[1:]]
     if len(ldir) <= S.MAX_LIGHTS:
@@ -227,7 +238,79 @@ def light_reads(big, ch):
         *_, count, shift, tw, th = S.light_cut(tree, "cube", lev.height, lev.width, S.lobe_half_width("ggx", a), True)
         side = min(1 << shift, lev.height)
         out += int(count.sum()) * side * side
-    return out / 1e6, sum(len(S.replica_texels(n)) for n in texels) * len(ldir) / 1e6
+    return out / 1e6, sum(min(n, S.CUT_ERROR_TEXELS) for n in texels) * len(ldir) / 1e6
+
+
+def bench_cost(args):
+    """The light cut's cost on an interior (docs/specular.md, "Cost of the light cut on interiors"):
+    the production --size chain of --cost-panorama with the cap of 64 lights and no guard (the
+    method of before, S.LIGHTS_CAP = 64, S.QUALITY_BOUND = {}) and as bake runs it (the cut),
+    alternated --cost-rounds times (the order swapping each round) so both see the same load:
+    per round each one's kernel CPU-s (prefilter's kernel_cpu: the launches and, inside that
+    window, the lights' tree and cuts and the estimate's numpy) and wall s, the cut's numpy
+    seconds (tree + cuts, timed around S.light_tree / S.light_cut) and the load average; then
+    medians and minima, and the ratios cut / cap of both and the median of the per-round ratios."""
+    import contextlib
+    import statistics
+
+    name = args.cost_panorama
+    env = load(name)
+    big = resample(env, "cube", args.size)
+
+    @contextlib.contextmanager
+    def cap64():
+        old = (S.LIGHTS_CAP, S.QUALITY_BOUND)
+        S.LIGHTS_CAP, S.QUALITY_BOUND = 64, {}
+        try:
+            yield
+        finally:
+            S.LIGHTS_CAP, S.QUALITY_BOUND = old
+
+    numpy_s = [0.0]
+
+    def timed_fn(fn):
+        def wrapped(*a, **k):
+            t = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                numpy_s[0] += time.process_time() - t
+        return wrapped
+
+    methods = [("cap 64 (before)", cap64), ("cut (chosen)", contextlib.nullcontext)]
+    lt, lc = S.light_tree, S.light_cut
+    S.light_tree, S.light_cut = timed_fn(lt), timed_fn(lc)
+    rows = {m: [] for m, _ in methods}
+    print(f"\ncost: {name}, production {args.size} chain, {args.cost_rounds} interleaved rounds; kernel CPU-s "
+          f"(prefilter's kernel_cpu), wall s; cut numpy s: tree + cuts (main thread, inside kernel_cpu)")
+    print(f"{'round':>5} {'method':>16} {'cpu s':>7} {'wall s':>7} {'cut numpy s':>11}  load average")
+    try:
+        with methods[1][1]():
+            S.prefilter(big, args.size, quality="production")  # warm-up: kernel cache, first-use definitions
+        for rnd in range(args.cost_rounds):
+            for label, ctx in (methods if rnd % 2 == 0 else methods[::-1]):
+                numpy_s[0] = 0.0
+                with ctx():
+                    t = time.perf_counter()
+                    ch = S.prefilter(big, args.size, quality="production")
+                    wall = time.perf_counter() - t
+                rows[label].append((ch.seconds["kernel_cpu"], wall, numpy_s[0], ch.error))
+                print(f"{rnd:5d} {label:>16} {ch.seconds['kernel_cpu']:7.3f} {wall:7.3f} {numpy_s[0]:11.3f}  "
+                      f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
+    finally:
+        S.light_tree, S.light_cut = lt, lc
+    (a, _), (b, _) = methods
+    for label, _ in methods:
+        r = rows[label]
+        cpu, wall, nps = ([x[i] for x in r] for i in range(3))
+        print(f"{label:>16}: cpu median {statistics.median(cpu):.3f} min {min(cpu):.3f}; wall median "
+              f"{statistics.median(wall):.3f} min {min(wall):.3f}; cut numpy median {statistics.median(nps):.3f}; "
+              f"estimate per level 1.. (%) {' '.join(f'{100 * e:.3f}' for e in r[0][3][1:])}")
+    ca, cb = [x[0] for x in rows[a]], [x[0] for x in rows[b]]
+    print(f"cut / cap CPU: of the medians {statistics.median(cb) / statistics.median(ca):.2f}x, of the minima "
+          f"{min(cb) / min(ca):.2f}x, median of the per-round ratios "
+          f"{statistics.median([y / x for x, y in zip(ca, cb)]):.2f}x; load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
 
 
 def bench_classes(args):
@@ -335,10 +418,18 @@ def main():
                     help="the per-class section's methods: chosen (the defaults), before (cap 64, no guard) or a "
                          "method of bake.analysis.report.specular_classes.METHODS (its constants, the preset's "
                          "guard kept); ratios are against the last one listed")
+    ap.add_argument("--only-cost", action="store_true",
+                    help="run the light cut's cost section alone (cap 64 against the cut, interleaved rounds)")
+    ap.add_argument("--cost-panorama", default="empty_warehouse_01_1k.hdr", help="the cost section's panorama")
+    ap.add_argument("--cost-rounds", type=int, default=5, help="interleaved rounds of the cost section")
     args = ap.parse_args()
     if not os.path.exists(os.path.join(DATA, "venice_sunset_1k.hdr")) and "venice_sunset_1k.hdr" in args.class_panoramas:
         args.class_panoramas[args.class_panoramas.index("venice_sunset_1k.hdr")] = "procedural:sky:sun=0"
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
+    if args.only_cost:
+        bench_cost(args)
+        print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        return
     if args.class_panoramas:
         bench_classes(args)
     if args.only_classes:

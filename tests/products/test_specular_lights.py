@@ -203,14 +203,13 @@ def test_production_bound_for_any_number_of_lamps(count):
         assert max(capped) > PRODUCTION_RMSE, f"cap 64: {[f'{e:.4f}' for e in capped]}"
 
 
-def _cut_difference_twin(env, level, alpha, eps):
-    """The cut's part of a level at its replica subset, float64, from the twin's textbook lobe
+def _cut_difference_twin(env, level, alpha, eps, idx):
+    """The cut's part of a level at the texels idx, float64, from the twin's textbook lobe
     (tests/reference/specular_ref.py): sum_cut W r - sum_all W r, over int W d omega."""
     _, ldir, lrad, lidx = S.split_lights(env, max_lights=0, with_index=True)
     tree = S.light_tree(lidx, ldir, lrad, 6, env.height, env.width, env.luma())
     h = level.height
     d, r, first, count, shift, tw, th = S.light_cut(tree, "cube", h, h, S.lobe_half_width("ggx", alpha), True, eps=eps)
-    idx = S.replica_texels(6 * h * h)
     n = directions("cube", h, h).astype(np.float64).reshape(-1, 3)[idx]
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     tile = ((idx // (h * h)) * th + (((idx // h) % h) >> shift)) * tw + ((idx % h) >> shift)
@@ -222,25 +221,44 @@ def _cut_difference_twin(env, level, alpha, eps):
     c = np.unique(np.concatenate([[0.0], np.geomspace(1e-12, 1.0, 200001), 1.0 - np.geomspace(1e-12, 1.0, 200001)]))
     w = ref.lobe("ggx", c, alpha)
     norm = 2.0 * np.pi * np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(c))  # int W d omega, trapezoid in c = n.l
-    return (cut - flat) / norm, idx
+    return (cut - flat) / norm
 
 
-def test_recorded_cut_error_is_the_cuts_difference(monkeypatch):
+@pytest.mark.parametrize("share", [np.inf, 0.0])
+def test_recorded_cut_error_is_the_cuts_difference(monkeypatch, share):
     """e_cut (error_parts "cut": the output against a pass of the kernels reading every light at
-    the replica subset) against (1) the float64 twin of the cut's part and (2) the same chain
-    (same samples and seeds) with LIGHT_CUT_EPS = 0, where only single-light cells pass: every
-    light at every texel, so it differs from the output by the cut alone."""
+    CUT_ERROR_TEXELS texels, completed to the replica subset where the cut is a material part of
+    the estimate: never with CUT_ERROR_SHARE inf, always with 0) against (1) the float64 twin of
+    the cut's part and (2) the same chain (same samples and seeds) with LIGHT_CUT_EPS = 0, where
+    only single-light cells pass: every light at every texel, so it differs from the output by
+    the cut alone, at the texels the pass read (seen by a spy on cut_error)."""
     env = fixtures(64, 64)
+    seen = {}
+    real = S.cut_error
+
+    def spy(data, diff, index, omega, sigmas=None):
+        seen[np.asarray(data).size // 3] = np.array(index)  # the last call per level size: the recorded one
+        return real(data, diff, index, omega, sigmas)
+
+    monkeypatch.setattr(S, "CUT_ERROR_SHARE", share)
+    monkeypatch.setattr(S, "cut_error", spy)
     chain, eps = S.prefilter(env, 32, quality="production"), S.LIGHT_CUT_EPS
+    used = dict(seen)
     monkeypatch.setattr(S, "LIGHT_CUT_EPS", 0.0)
     every = S.prefilter(env, 32, quality="production")
     for lev in range(1, len(chain.levels)):
         a, b = chain.levels[lev], every.levels[lev]
-        idx = S.replica_texels(a.data.size // 3)
-        kern = S.cut_error(a.data, a.data.reshape(-1, 3)[idx].astype(np.float64) - b.data.reshape(-1, 3)[idx], idx,
-                           a.solid_angles())
-        diff, idx2 = _cut_difference_twin(env, a, chain.alpha[lev], eps)
-        twin = S.cut_error(a.data, diff, idx2, a.solid_angles())
+        n = a.data.size // 3
+        idx = used[n]
+        first = S.replica_texels(n, S.CUT_ERROR_TEXELS)
+        assert np.all(np.isin(first, idx)), f"level {lev}: the pass's texels hold the first {len(first)}"
+        if share == np.inf or n <= S.CUT_ERROR_TEXELS:
+            np.testing.assert_array_equal(np.sort(idx), first, err_msg=f"level {lev}")
+        else:  # completed: the replica subset, more texels than the first pass
+            assert len(idx) > len(first), f"level {lev}: {len(idx)} texels, not completed"
+        kern = real(a.data, a.data.reshape(-1, 3)[idx].astype(np.float64) - b.data.reshape(-1, 3)[idx], idx,
+                    a.solid_angles())
+        twin = real(a.data, _cut_difference_twin(env, a, chain.alpha[lev], eps, idx), idx, a.solid_angles())
         want = chain.error_parts[lev]["cut"]
         assert every.error_parts[lev]["cut"] == 0.0
         # 2 % of the figure: the kernels' closed-form int W against the trapezoid; 1e-5 absolute:
@@ -248,6 +266,64 @@ def test_recorded_cut_error_is_the_cuts_difference(monkeypatch):
         # relative) and the record's rounding to 6 places
         for name, got in (("eps 0 chain", kern), ("twin", twin)):
             assert abs(got - want) <= 0.02 * want + 1e-5, f"level {lev}: {name} {got:.6g}, recorded {want:.6g}"
+
+
+def _cut_error_twin(x, d, w, idx, sigmas):
+    """cut_error from its formula, one texel at a time (float64): the ratio R of sum omega |d|^2
+    to sum omega |x|^2 over the m texels idx of n, plus sigmas standard errors of the ratio
+    estimator, SE^2 = (1 - m/n) m/(m-1) sum (q_i - R s_i)^2 / (sum s_i)^2 (Cochran 1977, 6.3-6.4)."""
+    n, m = x.shape[0], len(idx)
+    q = [w[i] * sum(float(v) ** 2 for v in d[k]) for k, i in enumerate(idx)]
+    s = [w[i] * sum(float(v) ** 2 for v in x[i]) for i in idx]
+    r = sum(q) / sum(s)
+    var = (1.0 - m / n) * m / (m - 1) * sum((a - r * b) ** 2 for a, b in zip(q, s)) / sum(s) ** 2 if m < n else 0.0
+    return np.sqrt(r + sigmas * np.sqrt(var))
+
+
+def test_cut_error_is_its_formula():
+    """cut_error against its twin written from the formula, on a subset and on a whole level
+    (where the standard error is 0 by the finite-population correction: the plain ratio). 1e-12:
+    float64 sums of ~300 terms in another order."""
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0.1, 2.0, size=(6, 8, 8, 3))
+    omega = rng.uniform(0.5, 1.5, size=(6, 8, 8))
+    n = 6 * 8 * 8
+    for idx in (S.replica_texels(n, 100), np.arange(n)):
+        d = rng.normal(size=(len(idx), 3)) * rng.lognormal(0.0, 1.5, size=(len(idx), 1)) * 1e-3
+        for sigmas in (0.0, 2.0):
+            got = S.cut_error(x, d, idx, omega, sigmas)
+            want = _cut_error_twin(x.reshape(-1, 3), d, omega.reshape(-1), idx, sigmas)
+            assert abs(got - want) <= 1e-12 * want, f"{len(idx)} texels, sigmas {sigmas}: {got!r} vs {want!r}"
+    assert S.cut_error(x, d, np.arange(n), omega, 2.0) == S.cut_error(x, d, np.arange(n), omega, 0.0)
+    assert S.cut_error(np.zeros_like(x), d, np.arange(n), omega) == 0.0  # an all-black level
+
+
+@pytest.mark.parametrize("tail", [0.8, 1.0])
+def test_cut_error_bound_is_low_no_more_than_the_old_subset(tail):
+    """The cut-error pass reads CUT_ERROR_TEXELS = 256 texels of a level where it read the 1024 of
+    the replica subset; its upper bound (the ratio + 2 standard errors) must be below the whole
+    level's e_cut no more often, and by no more, than the bare ratio over 1024 texels was. A
+    population as heavy-tailed as the panoramas' (per-texel terms lognormal: coefficient of
+    variation ~5 and ~9; measured 2-27 on the cut's levels), 6144 texels, 400 random subsets of each
+    size: the share of draws at or above the whole level's figure (measured 0.80 / 0.68 against
+    0.41 / 0.41) and the 5th percentile of estimate / whole (0.90 / 0.80 against 0.89 / 0.82;
+    3 % allowed: that percentile's own spread over 400 draws)."""
+    rng = np.random.default_rng(8)
+    n = 6 * 32 * 32
+    x = rng.uniform(0.5, 1.5, size=(n, 3))
+    omega = rng.uniform(0.8, 1.2, size=n)
+    d = 1e-3 * rng.lognormal(0.0, tail, size=(n, 1)) * rng.normal(size=(n, 3))
+    whole = S.cut_error(x, d, np.arange(n), omega)
+    new, old = [], []
+    for _ in range(400):
+        i = np.sort(rng.choice(n, size=S.CUT_ERROR_TEXELS, replace=False))
+        new.append(S.cut_error(x, d[i], i, omega) / whole)
+        i = np.sort(rng.choice(n, size=S.REPLICA_TEXELS, replace=False))
+        old.append(S.cut_error(x, d[i], i, omega, 0.0) / whole)
+    new, old = np.array(new), np.array(old)
+    assert np.mean(new >= 1.0) > np.mean(old >= 1.0), f"covered {np.mean(new >= 1):.3f} vs {np.mean(old >= 1):.3f}"
+    q_new, q_old = np.quantile(new, 0.05), np.quantile(old, 0.05)
+    assert q_new >= 0.97 * q_old, f"5th percentile of estimate / whole: {q_new:.3f} vs {q_old:.3f}"
 
 
 def test_cut_chain_bit_identical_for_any_thread_count():

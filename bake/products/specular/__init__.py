@@ -346,17 +346,69 @@ def level_error(noise, blur, floor, cut=0.0, norm=0.0):
     return float(np.sqrt(noise * noise + blur * blur + rest * rest))
 
 
-def cut_error(data, diff, index, omega):
-    """e_cut of a level: the relative RMS over the replica subset `index` of `diff` (m, 3), the
+# The cut-error pass reads every light, so its cost is texels x lights (the warehouse's 256 chain:
+# 15 M light reads at the replica subsets, as many as the cut itself). It runs at the first
+# CUT_ERROR_TEXELS texels of the level's R1 sequence (a subset of the replica subset), and is
+# completed to the whole replica subset where the cut could be a material part of the level's
+# estimate: where its bound (below) is at least CUT_ERROR_SHARE x the rest of it (noise and floor:
+# the blur left out, so it completes more often, never less). Below that share, the cut adds at
+# most sqrt(1 + 0.5^2) - 1 = 12 % to the level's estimate, whatever the subset's error.
+CUT_ERROR_TEXELS = 256
+CUT_ERROR_SHARE = 0.5
+# e_cut^2 is a ratio estimate over a subset; heavy-tailed (the per-texel terms' coefficient of
+# variation is 2-27 on the panoramas measured: the cut's error sits in a few texels by the merged
+# cells), so the pass records its one-sided upper bound, the ratio plus CUT_ERROR_SIGMAS standard
+# errors (exactly the ratio on a level it covers whole).
+CUT_ERROR_SIGMAS = 2.0
+
+
+def cut_error(data, diff, index, omega, sigmas=None):
+    """e_cut of a level: the relative RMS over the texels `index` of `diff` (m, 3), the
     output minus a pass with its own seed and samples that reads every light at every texel (the
     light cut's sum minus every light's: the sampled parts are the same float32 sums and cancel),
-    against the level's radiance."""
-    x = np.asarray(data, np.float64).reshape(-1, 3)[index]
-    w = np.asarray(omega, np.float64).reshape(-1)[index, None]
-    den = float(np.sum(w * x * x))
+    against the level's radiance, as its upper bound from m of the level's n texels:
+
+        R = sum_i q_i / sum_i s_i,  q_i = omega_i |d_i|^2,  s_i = omega_i |x_i|^2
+        SE(R)^2 = (1 - m/n) m / (m - 1) sum_i (q_i - R s_i)^2 / (sum_i s_i)^2
+        e_cut = sqrt(R + sigmas SE(R))
+
+    (the ratio estimator's linearised standard error with the finite-population correction:
+    Cochran 1977, "Sampling Techniques", sec. 6.3-6.4; 0 when m = n). The subset is a
+    low-discrepancy sequence, not a random sample, so SE is the random sample's (larger as a
+    rule: stratification lowers the variance). sigmas None: CUT_ERROR_SIGMAS."""
+    sigmas = CUT_ERROR_SIGMAS if sigmas is None else sigmas
+    data = np.asarray(data, np.float64).reshape(-1, 3)
+    x = data[index]
+    w = np.asarray(omega, np.float64).reshape(-1)[index]
+    s = w * np.sum(x * x, axis=1)
+    den = float(np.sum(s))
     if den <= 0.0:  # an all-black level
         return 0.0
-    return float(np.sqrt(np.sum(w * np.asarray(diff, np.float64) ** 2) / den))
+    q = w * np.sum(np.asarray(diff, np.float64) ** 2, axis=1)
+    r = float(np.sum(q)) / den
+    m, n = len(s), data.shape[0]
+    se = float(np.sqrt((1.0 - m / n) * m / (m - 1) * np.sum((q - r * s) ** 2))) / den if 1 < m < n else 0.0
+    return float(np.sqrt(r + sigmas * se))
+
+
+def cut_error_pass(data, flat, index, omega, rest, threads=None):
+    """e_cut of a level (cut_error) from its cut-error pass `flat` = (values (m, 3) warp array at
+    the texels cidx, cidx, (kernel, its inputs up to the texel table, cost)), completed to the
+    replica subset `index` (a superset of cidx) where the bound is at least CUT_ERROR_SHARE x
+    `rest`, the level's other terms: one more launch of the same kernel, seed and samples."""
+    vals, cidx, (kernel, args, cost) = flat
+    x = np.asarray(data).reshape(-1, 3)
+    diff = x[cidx].astype(np.float64) - vals.numpy()
+    e = cut_error(data, diff, cidx, omega)
+    if len(cidx) >= len(index) or e < CUT_ERROR_SHARE * rest:
+        return e
+    wp = runtime.warp()
+    more = np.setdiff1d(index, cidx).astype(np.int32)
+    out = wp.zeros(len(more), dtype=wp.vec3, device="cpu")
+    runtime.launch_many([(kernel, len(more), [*args, wp.array(more, dtype=int, device="cpu"), 1, out], cost)],
+                        threads=threads)
+    both = np.concatenate([cidx, more])
+    return cut_error(data, np.concatenate([diff, x[more].astype(np.float64) - out.numpy()]), both, omega)
 
 
 # --max-error: the pilot runs 1/PILOT_FRACTION of the preset's count; a re-run asks for
@@ -662,8 +714,8 @@ def light_cut(tree, layout, h, w, w_lobe, peaked, eps=None, shift=LIGHT_TILE_SHI
         + np.minimum(xx >> min(shift, 20), tw - 1)[None]
     tile = tile.reshape(-1)
     nt = faces * th * tw
-    c = np.zeros((nt, 3))
-    np.add.at(c, tile, d.reshape(-1, 3))
+    # (bincount adds in the texels' order, as np.add.at did: the same sums, ~10x faster)
+    c = np.stack([np.bincount(tile, weights=d.reshape(-1, 3)[:, k], minlength=nt) for k in range(3)], axis=1)
     cn = np.linalg.norm(c, axis=1, keepdims=True)
     # a tile whose texel directions sum to ~0 (the whole 2x2 octahedral map: its four texels sit
     # symmetrically on the equator) has no centre: any axis, and a radius of pi (every cell kept)
@@ -674,7 +726,8 @@ def light_cut(tree, layout, h, w, w_lobe, peaked, eps=None, shift=LIGHT_TILE_SHI
     # centre; an octahedral texel is no wider): conservative, so no member is cut too coarsely
     half = 2.0 * np.sqrt(2.0) / min(h, w)
     tr = np.zeros(nt)
-    np.maximum.at(tr, tile, np.arccos(np.clip(np.sum(d.reshape(-1, 3) * c[tile], axis=1), -1.0, 1.0)))
+    dd, ct = d.reshape(-1, 3), c[tile]
+    np.maximum.at(tr, tile, np.arccos(np.clip(dd[:, 0] * ct[:, 0] + dd[:, 1] * ct[:, 1] + dd[:, 2] * ct[:, 2], -1.0, 1.0)))
     tr += half
     tr[whole] = np.pi
     et, ee = cut_entries(tree, c, tr, w_lobe, peaked, eps)
@@ -996,12 +1049,18 @@ def prefilter(
                                   spot_out], ex_args()[-1]))
             flat = None
             if diff is not None:
-                # the cut-error pass: the output's own seed and samples at the replica subset, with
-                # every light at every texel, so it differs from the output by the cut alone
-                flat = wp.zeros(len(index), dtype=wp.vec3, device="cpu")
+                # the cut-error pass: the output's own seed and samples with every light at every
+                # texel, so it differs from the output by the cut alone; at the level's first
+                # CUT_ERROR_TEXELS texels of the R1 sequence (cut_error: its sampling error and
+                # bound), or at the replica subset where the allocation splits the estimate by
+                # region (region_parts reads it there)
+                cidx = index if split.get(lev) or len(index) <= CUT_ERROR_TEXELS else replica_texels(n, CUT_ERROR_TEXELS)
                 fargs = [*args[:7], *diff, *args[14:]]
                 fargs[5] = firsts[lev]
-                launches.append((kernel, len(index), [*fargs, 0x5EED + lev, sub, 1, flat], count + int(diff[3].numpy()[0])))
+                flat = (wp.zeros(len(cidx), dtype=wp.vec3, device="cpu"), cidx,
+                        (kernel, [*fargs, 0x5EED + lev], count + int(diff[3].numpy()[0])))
+                csub = sub if cidx is index else wp.array(cidx, dtype=int, device="cpu")
+                launches.append((kernel, len(cidx), [*flat[2][1], csub, 1, flat[0]], flat[2][2]))
             got[lev] = (out, reps, blur, index, spot_out, spot_index, h, w, flat, downs)
         runtime.launch_many(launches, threads=threads)
         res = {}
@@ -1013,15 +1072,15 @@ def prefilter(
             down, rdown = (downs[0].numpy(), downs[1].numpy()[None]) if downs else (None, None)
             floor = 0.0 if spot_out is None else spot_floor(data, spot_out.numpy(), rep, probe, index, spot_index, omega,
                                                             down, rdown)
-            cut = None if diff is None else cut_error(data, data.reshape(-1, 3)[index].astype(np.float64) - diff.numpy(),
-                                                      index, omega)
+            cut = None if diff is None else cut_error_pass(data, diff, index, omega,
+                                                           np.hypot(replica_noise(data, rep, index, omega), floor), threads)
             res[lev] = (data, replica_noise(data, rep, index, omega), blur_bias(data, probe, index, omega, rep, down, rdown),
                         floor, spot_out is not None, cut)
             if normaliser_for(lev, index, h, w) is not None:  # (gated by the rest of the estimate: normaliser.py)
                 norms[lev] = normalisers[lev].error(data, omega, level_error(*res[lev][1:4], cut or 0.0))
             if split.get(lev):  # the allocation's per-region shares of this run's estimate (regions.py)
                 split[lev] = region_parts(data, rep, probe, index, omega, region_grid(layout, h, w), h, w,
-                                          cut=None if diff is None else data.reshape(-1, 3)[index] - diff.numpy())
+                                          cut=None if diff is None else data.reshape(-1, 3)[index] - diff[0].numpy())
         return res
 
     out_levels, errors, parts, launches = [None] * len(sizes), [0.0] * len(sizes), [None] * len(sizes), []

@@ -326,7 +326,9 @@ def test_cut_error_bound_is_low_no_more_than_the_old_subset(tail):
     assert q_new >= 0.97 * q_old, f"5th percentile of estimate / whole: {q_new:.3f} vs {q_old:.3f}"
 
 
-def test_cut_chain_bit_identical_for_any_thread_count():
+@pytest.mark.parametrize("share", [0.0, np.inf])  # the cut-error pass completed on every level, on none
+def test_cut_chain_bit_identical_for_any_thread_count(monkeypatch, share):
+    monkeypatch.setattr(S, "CUT_ERROR_SHARE", share)
     env = fixtures(64, 64)
     one = S.prefilter(env, 32, quality="draft", threads=1)
     two = S.prefilter(env, 32, quality="draft", threads=2)

@@ -60,3 +60,10 @@ lint: install
 
 clean:
 	rm -rf $(OUT) build *.egg-info
+
+# The C++ peer cmft, built outside the repo for the process benchmarks (docs/peers.md); never
+# needed by the tests or .ci/run: a failed build leaves its columns "-".
+.PHONY: peers
+peers:
+	-tools/build_cmft.sh
+bench-process bench-worker_server: peers

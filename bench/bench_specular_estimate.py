@@ -19,7 +19,8 @@ runs can be compared for the bytes the chains wrote.
 The cost of the session-8 terms on the production 256 chain (from a 256 working source, as bake
 runs it): kernel CPU seconds (prefilter's `kernel_cpu`, which holds the estimate's numpy work) with
 and without them, alternated within each repeat, min and median of N, and the CPU seconds spent in
-the normaliser term itself (normaliser.LevelNormaliser, timed around its calls); BAKE_THREADS as set.
+the normaliser term itself (normaliser.LevelNormaliser and SourceGrid, the calling thread's CPU time
+around their calls: process time would count the BLAS threads' spinning); BAKE_THREADS as set.
 """
 
 import argparse
@@ -91,11 +92,11 @@ def cost(names, reps):
 
     def timed(f):
         def g(*a, **k):
-            c = time.process_time()
+            c = time.thread_time()
             try:
                 return f(*a, **k)
             finally:
-                spent[0] += time.process_time() - c
+                spent[0] += time.thread_time() - c
         return g
 
     normaliser.LevelNormaliser.__init__ = timed(normaliser.LevelNormaliser.__init__)

@@ -45,7 +45,29 @@ def twin_ratio(src_n, out_dirs, alpha):
 
 
 def _grid(src_n):
-    return NZ.SourceGrid("cube", src_n, src_n, EnvMap("cube", np.zeros((6, src_n, src_n, 3), np.float32)).solid_angles())
+    return NZ.SourceGrid("cube", src_n, src_n)
+
+
+def test_cube_geometry_matches_the_layout():
+    """The numpy cube directions and one face's solid angles (what the windows are summed with) against
+    the twin's OpenGL face table and the layout's exact solid angles (EnvMap.solid_angles)."""
+    for n in (2, 16, 64):
+        np.testing.assert_allclose(NZ.cube_directions(n, n, np.arange(6 * n * n)), ref.cube_directions(n).reshape(-1, 3), atol=1e-15)
+        om = EnvMap("cube", np.zeros((6, n, n, 3), np.float32)).solid_angles()
+        np.testing.assert_allclose(NZ.cube_solid_angles(n, n, np.arange(6 * n * n)), om.reshape(-1), rtol=1e-12)
+        g = NZ.SourceGrid("cube", n, n)
+        np.testing.assert_allclose(g.omega(np.arange(6 * n * n)), om.reshape(-1), rtol=1e-12)
+        # every member of a tile is within its radius of its centre
+        every = g.tiles_near(np.array([[1.0, 0.0, 0.0]]), np.pi)[1]  # every block
+        assert np.array_equal(np.sort(every), np.arange(6 * (n // g.t) ** 2))
+        d, om_t = g.tile_dirs(every)
+        np.testing.assert_allclose(om_t, om.reshape(-1)[g.members(every)], rtol=1e-12)
+        ang = np.arccos(np.clip(np.einsum("tkc,tc->tk", d, g.centre[every]), -1.0, 1.0))
+        assert np.all(ang <= g.radius[every, None]), (ang - g.radius[every, None]).max()
+        # a block's radius holds its tiles' members too
+        for b, tiles in enumerate(g.block_tiles):
+            m = g.tile_dirs(tiles)[0].reshape(-1, 3)
+            assert np.all(np.arccos(np.clip(m @ g.block_centre[b], -1.0, 1.0)) <= g.block_radius[b])
 
 
 @pytest.mark.parametrize("src_n, lev_n, r", [(64, 16, 0.2), (64, 32, 0.25), (128, 32, 0.2), (32, 16, 0.2)])

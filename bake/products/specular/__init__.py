@@ -968,7 +968,7 @@ def prefilter(
             normalisers[lev] = None
             if normaliser.NORM_TERM and lobe == "ggx" and use_lights and cuts[lev][1] > 0 and narrow_lobe(lobe, alpha, texel_mean):
                 if not source_grids:
-                    source_grids.append(normaliser.SourceGrid(layout, src.height, src.width, src.solid_angles()))
+                    source_grids.append(normaliser.SourceGrid(layout, src.height, src.width))
                 normalisers[lev] = normaliser.LevelNormaliser(
                     source_grids[0], layout, h, w, index, alpha, 1.0 / inv_norm, lobe_half_width(lobe, alpha),
                     [a.numpy() if hasattr(a, "numpy") else a for a in cuts[lev][0]])
@@ -1042,7 +1042,10 @@ def prefilter(
                 launches.append((kernel, len(index), [*dargs, seed, sub, 1, dn], count + nl))
             spot_out = spot_index = None
             if spot:  # the exact convolution at a few texels of the replica subset (see SPOT_TEXELS)
-                spot_index = np.arange(0, len(index), max(1, len(index) // SPOT_TEXELS))[:SPOT_TEXELS]
+                # every k-th texel of the R1 subset (a whole-level subset's spot texels are the R1
+                # subset's: a stride over a whole level would fall on a few columns of each face)
+                base = np.searchsorted(index, replica_texels(n))
+                spot_index = base[np.arange(0, len(base), max(1, len(base) // SPOT_TEXELS))[:SPOT_TEXELS]]
                 spot_out = wp.zeros(len(spot_index), dtype=wp.vec3, device="cpu")
                 launches.append((make_exact(lobe, layout), len(spot_index),
                                  [*ex_args(), float(alpha), w, h, wp.array(index[spot_index], dtype=int, device="cpu"), 1,

@@ -32,7 +32,6 @@ import contextlib
 import os
 import re
 import secrets
-import socket
 import threading
 import time
 from pathlib import Path
@@ -73,7 +72,7 @@ def _host():
     except OSError:
         import hashlib
 
-        return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+        return hashlib.sha256(os.uname().nodename.encode()).hexdigest()[:8]  # socket.gethostname's value
 
 
 def _identity():

@@ -261,7 +261,10 @@ def resample(env: EnvMap, to: str, size: int, density: float = DENSITY, n_max: i
             # hot source texels are summed by tiling box filters only
             near = arrays.empty(hot.size * (2 * RING_MAX + 1) ** 2, "int32")
             runtime.launch_split(ring, int(hot.size), [arrays.view(hot, "int32"), src_texels, w, h, RING_MAX, near])
-            hot = np.unique(arrays.numpy(near))
+            # np.unique's result (sorted, distinct) without its check for masked arrays, which
+            # imports numpy.ma (18 ms of a whole process)
+            hot = np.sort(arrays.numpy(near))
+            hot = hot[np.concatenate(([True], hot[1:] != hot[:-1]))] if hot.size else hot
             hot = hot[hot >= 0].astype(np.int32)
             # The refinement costs about (density^2 x source texels under the hot texels): keep
             # it within REFINE_BUDGET sub-samples by lowering its density if need be.

@@ -432,14 +432,14 @@ def test_reference_quadrature_is_far_below_the_error_it_measures():
 #   level, was the whole miss (the measured error less it: 0.0067 %). It is deterministic, so no
 #   replica or probe sees it; the estimate now computes it (normaliser.py: e_norm from each texel's
 #   light part a(n) and 1 - N / C(n) at the replica subset, C - N from the source texels within six
-#   lobe half-widths): 0.0155 %, estimate 0.0167 % (0.79x). (The reference's normaliser stays: a
+#   lobe half-widths): 0.0151 %, estimate 0.0162 % (0.81x). (The reference's normaliser stays: a
 #   constant source keeps it exact, and its difference from a 4x4-sub-point quadrature of the same
 #   texels is smaller than with int W; the chain's would need C(n) per output texel, O(source).)
 # - synthetic/spot1Lux.hdr: measured 0.0259 %, estimated 0.0132 % (1.96x). The noise sits in the few
 #   texels whose lobe reaches the lamp's clamped texels: 0.018 % over the level, of which the
 #   1024-texel replica subset of the 1536 read 0.0097 %. A narrow lobe's level of at most
-#   REPLICA_WHOLE (1536) texels is now its own replica subset: noise 0.0226 %, estimate 0.0254 %
-#   (1.02x). (What is left of the bias of mip 0's bilinear reconstruction of its two clamped texels,
+#   REPLICA_WHOLE (1536) texels is now its own replica subset: noise 0.0226 %, estimate 0.0251 %
+#   (1.03x). (What is left of the bias of mip 0's bilinear reconstruction of its two clamped texels,
 #   ~0.01 %, stays unmodelled; it no longer decides the bound.)
 # Both hold at draft and --max-error too. (kloofendal_overcast's draft level 1, 2.87 % measured against
 # 1.86 %, holds since the down probe, 2.51 %: the blur of texel-scale detail grows as the footprint's

@@ -34,7 +34,7 @@ The level's term, at its replica subset (X the chain's radiance, omega the texel
     e_norm^2 = sum_i omega_i |a_i (1 - N / C_i)|^2 / sum_i omega_i |X_i|^2,
 
 joins the light cut's error in level_error (both deterministic, both at the subset). It is a bias
-that can add to or cancel the blur (studio_small_09's draft level 1: estimated at 1.47x the measured
+that can add to or cancel the blur (studio_small_09's draft level 1: estimated at 1.45x the measured
 error with it, 1.22x without); it is counted in quadrature, as the other terms are.
 """
 

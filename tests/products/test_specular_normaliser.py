@@ -224,3 +224,14 @@ def test_normaliser_term_is_what_the_chain_and_reference_differ_by():
     assert rest <= 0.6 * measured, (rest, measured)
     p = chain.error_parts[1]
     assert rest <= 1.5 * np.hypot(p["noise"], p["blur"]), (rest, p)
+
+
+def test_its_ggx_weight_is_the_products_lobe_weight():
+    """normaliser.py keeps its own copy of lobe_weight's GGX branch (the package imports it): the
+    same bits, below the horizon included."""
+    from bake.products.specular import lobe_weight
+    from bake.products.specular.normaliser import _ggx_weight
+
+    c = np.linspace(-0.2, 1.0, 1001)
+    for alpha in (1e-4, 0.04, 0.3, 1.0):
+        assert np.array_equal(_ggx_weight(c, alpha), lobe_weight("ggx", c, alpha))

@@ -102,13 +102,22 @@ def cube_solid_angles(h, w, index):
     return area(x + 1, y + 1) - area(x, y + 1) - area(x + 1, y) + area(x, y)
 
 
+def _ggx_weight(c, alpha):
+    """bake.products.specular.lobe_weight("ggx", c, alpha): W(c) up to a constant, 0 below the
+    horizon (here, not imported from there: that package imports this module)."""
+    from bake.brdf import ggx_lobe_nv
+
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c > 0.0, ggx_lobe_nv(c, alpha), 0.0)
+
+
 def level_directions(layout, h, w, index):
     """Unit texel-centre directions (K, 3) float64 of a level's flat texel indices."""
     if layout == "cube":
         return cube_directions(h, w, index)
-    from bake.products.specular import texel_directions
+    from bake.resample import directions
 
-    return _unit64(texel_directions(layout, h, w, index))
+    return _unit64(directions(layout, h, w, index))
 
 
 class SourceGrid:
@@ -217,13 +226,11 @@ def centre_sum_excess(grid, alpha, points, half_width):
     the tapered texel-centre sum near each point less the taper's integral (module docstring). The
     taper is taken in u = 1 - n.l (smooth in the angle too), 1 up to the angle THETA_2 / 2, 0 from
     THETA_2 on, so no arccos is taken per texel."""
-    from bake.products.specular import lobe_weight
-
     t2 = min(np.pi, NORM_WINDOW * half_width)
     u1, u2 = 1.0 - np.cos(0.5 * t2), 1.0 - np.cos(t2)
     # 2 pi int_0^THETA_2 W(cos t) phi(1 - cos t) sin t dt, Simpson's rule in t (NORM_QUAD even)
     th = np.linspace(0.0, t2, NORM_QUAD + 1)
-    f = lobe_weight("ggx", np.cos(th), alpha) * _taper(1.0 - np.cos(th), u1, u2) * np.sin(th)
+    f = _ggx_weight(np.cos(th), alpha) * _taper(1.0 - np.cos(th), u1, u2) * np.sin(th)
     simpson = np.ones(NORM_QUAD + 1)
     simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0
     integral = 2.0 * np.pi * float(np.sum(simpson * f)) * t2 / (3.0 * NORM_QUAD)
@@ -237,7 +244,7 @@ def centre_sum_excess(grid, alpha, points, half_width):
     c = np.einsum("pkc,pc->pk", d, pts[p]).reshape(-1)
     inside = np.nonzero(c > 1.0 - u2)[0]  # (the taper is 0 beyond THETA_2)
     c = c[inside]
-    s = lobe_weight("ggx", c, alpha) * _taper(1.0 - c, u1, u2) * om.reshape(-1)[inside]
+    s = _ggx_weight(c, alpha) * _taper(1.0 - c, u1, u2) * om.reshape(-1)[inside]
     return np.bincount(np.repeat(p, grid.t * grid.t)[inside], weights=s, minlength=len(pts)) - integral
 
 
@@ -296,8 +303,6 @@ def light_part(directions, index, h, w, ldir, lrad, first, count, shift, tiles_w
     """a(n) = sum_j W(n.l_j) Phi_j / N at the level's flat texels `index` ((m,), unit directions
     (m, 3)) over the lights each texel reads in the chain (its tile's light cut: `first` / `count`
     per tile, the kernel's addressing, kernels/prefilter.py make_filtered): (m, 3) float64."""
-    from bake.products.specular import lobe_weight
-
     index = np.asarray(index, np.int64)
     x = index % w
     y = (index // w) % h
@@ -307,7 +312,7 @@ def light_part(directions, index, h, w, ldir, lrad, first, count, shift, tiles_w
     rows = np.repeat(np.arange(len(index)), c0)
     j = np.repeat(n0 - np.cumsum(c0) + c0, c0) + np.arange(int(c0.sum()))
     c = np.einsum("kc,kc->k", np.asarray(ldir, np.float64)[j], np.asarray(directions, np.float64)[rows])
-    wt = lobe_weight("ggx", c, alpha) * inv_norm
+    wt = _ggx_weight(c, alpha) * inv_norm
     rad = np.asarray(lrad, np.float64)[j]
     return np.stack([np.bincount(rows, weights=wt * rad[:, k], minlength=len(index)) for k in range(3)], axis=1)
 

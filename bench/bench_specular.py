@@ -64,6 +64,7 @@ ratios within one run.
 """
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -80,6 +81,17 @@ from bake.resample import resample
 DATA = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "latlong")
 PLAIN = dict(lod_bias=-100.0, lights=False)  # lod -> clamped to 0: plain importance sampling
 PLAIN_MAX = 8192
+
+
+@contextlib.contextmanager
+def capped_64():
+    """The method of before issue 15 in today's code: at most 64 exact lights, no quality bound."""
+    old = (S.LIGHTS_CAP, S.QUALITY_BOUND)
+    S.LIGHTS_CAP, S.QUALITY_BOUND = 64, {}
+    try:
+        yield
+    finally:
+        S.LIGHTS_CAP, S.QUALITY_BOUND = old
 
 
 def load(name):
@@ -257,15 +269,6 @@ def bench_cost(args):
     env = load(name)
     big = resample(env, "cube", args.size)
 
-    @contextlib.contextmanager
-    def cap64():
-        old = (S.LIGHTS_CAP, S.QUALITY_BOUND)
-        S.LIGHTS_CAP, S.QUALITY_BOUND = 64, {}
-        try:
-            yield
-        finally:
-            S.LIGHTS_CAP, S.QUALITY_BOUND = old
-
     numpy_s = [0.0]
 
     def timed_fn(fn):
@@ -277,7 +280,7 @@ def bench_cost(args):
                 numpy_s[0] += time.process_time() - t
         return wrapped
 
-    methods = [("cap 64 (before)", cap64), ("cut (chosen)", contextlib.nullcontext)]
+    methods = [("cap 64 (before)", capped_64), ("cut (chosen)", contextlib.nullcontext)]
     lt, lc = S.light_tree, S.light_cut
     S.light_tree, S.light_cut = timed_fn(lt), timed_fn(lc)
     rows = {m: [] for m, _ in methods}
@@ -318,15 +321,6 @@ def bench_classes(args):
 
     from bake.analysis.report import specular_classes as C
 
-    @contextlib.contextmanager
-    def before():
-        old = (S.LIGHTS_CAP, S.QUALITY_BOUND)
-        S.LIGHTS_CAP, S.QUALITY_BOUND = 64, {}
-        try:
-            yield
-        finally:
-            S.LIGHTS_CAP, S.QUALITY_BOUND = old
-
     def named(name):  # a method of the report's per-class section (its constants), as the preset runs it
         if name not in C.METHODS or C.METHODS[name][2]:
             raise SystemExit(f"error: --class-methods: {name!r} (expected one of: chosen, before, "
@@ -338,7 +332,7 @@ def bench_classes(args):
                 yield
         return name, ctx
 
-    methods = [("cut (chosen)", contextlib.nullcontext) if m == "chosen" else ("cap 64 (before)", before)
+    methods = [("cut (chosen)", contextlib.nullcontext) if m == "chosen" else ("cap 64 (before)", capped_64)
                if m == "before" else named(m) for m in args.class_methods]
     last = methods[-1][0]
     print(f"\nper class: production {args.size} chain, methods {', '.join(m for m, _ in methods)}; "

@@ -322,7 +322,10 @@ def _real_kernel_cache():
 
 
 def _module_folders(root):
-    return sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("wp_"))
+    """The module folders of a kernel cache, without warp's build folders of a compile under way
+    (another test process may be compiling into the real cache: they vanish when it renames them)."""
+    return sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("wp_")
+                  and not runtime._BUILD_FOLDER.search(p.name))
 
 
 @pytest.fixture
@@ -445,7 +448,11 @@ CHILD = textwrap.dedent("""
 
 
 def _child(tmp_path, cache, out):
-    env = {**os.environ, "BAKE_CACHE_DIR": str(cache), "BAKE_PROCEDURAL_CACHE": "0", "BAKE_PLAN_CACHE": "0"}
+    # through warp's loader (BAKE_NATIVE=off): what is tested is warp's trust in its cache and bake's
+    # check of it; a native launch reads no .meta and checks the object's sha256 itself
+    # (tests/test_native.py)
+    env = {**os.environ, "BAKE_CACHE_DIR": str(cache), "BAKE_PROCEDURAL_CACHE": "0", "BAKE_PLAN_CACHE": "0",
+           "BAKE_NATIVE": "off"}
     report = tmp_path / "child.json"
     proc = subprocess.run([sys.executable, "-c", CHILD, str(report), "convert", "procedural:sky:size=32", str(out),
                            "--to", "cube", "--size", "8"], env=env, cwd=ROOT, capture_output=True, text=True,

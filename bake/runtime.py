@@ -378,9 +378,9 @@ class _WarpFallback:
     imported at its first launch, the factory called, and the numpy arguments wrapped (no copy)
     in the types the kernel declares. Its launch then records it."""
 
-    def __init__(self, module, name, args, index):
+    def __init__(self, module, name, args, index, kernel=None):
         self.key = (module, name, tuple(args), index)
-        self.kernel = None
+        self.kernel = kernel
 
     def get(self):
         if self.kernel is None:
@@ -447,8 +447,10 @@ class NumpyArrays(WarpArrays):
         from bake import native
 
         n = native.count(module, name, args)
-        if n is None:  # nothing recorded yet: warp's kernels (their launches write the records)
-            return factory(module, name, *args)
+        if n is None:  # nothing recorded for this call: warp's kernels, taking numpy arguments
+            got = factory(module, name, *args)  # (their launches write the records)
+            wrap = lambda i, k: _WarpFallback(module, name, args, i, k)  # noqa: E731
+            return tuple(wrap(i, k) for i, k in enumerate(got)) if isinstance(got, tuple) else wrap(0, got)
         got = tuple(native.load((module, name, tuple(args), i)) or _WarpFallback(module, name, args, i)
                     for i in range(max(n, 1)))
         return got if n else got[0]

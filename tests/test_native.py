@@ -181,3 +181,15 @@ def test_native_sh_projection_gives_warps_bytes(basis, cache, tmp_path):
     assert run(["irradiance", src, by_warp, "--basis", basis], cache, BAKE_NATIVE="off")["warp"]
     assert not run(["irradiance", src, by_native, "--basis", basis], cache)["warp"]
     assert by_native.read_bytes() == by_warp.read_bytes()
+
+
+def test_a_call_never_recorded_falls_back_with_numpy_arguments(cache, tmp_path):
+    """Records of other kernels exist (so convert does not start warp's import), but not of this
+    layout pair's: its kernels come from warp, and the numpy arguments are wrapped for them."""
+    run(["convert", "procedural:sky:size=128", tmp_path / "a.exr", "--to", "hcross", "--size", "32"], cache)
+    args = ["convert", "procedural:sky:size=128", None, "--to", "octahedral", "--size", "32"]
+    got = run([*args[:2], tmp_path / "native.exr", *args[3:]], cache)
+    assert got["warp"], "a call with no record imports warp"
+    run([*args[:2], tmp_path / "warp.exr", *args[3:]], cache, BAKE_NATIVE="off")
+    assert (tmp_path / "native.exr").read_bytes() == (tmp_path / "warp.exr").read_bytes()
+    assert not run([*args[:2], tmp_path / "again.exr", *args[3:]], cache)["warp"], "and is recorded then"

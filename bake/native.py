@@ -11,7 +11,7 @@ object code on the same bytes, so the same output bits, without warp's Python si
 Two halves:
 
 - **record** (a process that runs warp, `runtime.launch_many`): the first warp launch of a
-  kernel made by `factory(module, name, *args)` writes a record of it: its object file (relative
+  kernel made by `bake.runtime.factory(module, name, *args)` writes a record of it: its object file (relative
   to warp's versioned cache folder) and that file's sha256, the entry point's symbol, and the
   C layout of its arguments (arrays, scalars, structs), read from warp's types and checked
   against the argument struct warp itself built for that launch (every field's offset and size):

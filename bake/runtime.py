@@ -15,6 +15,12 @@ A CPU launch runs on one thread but releases the GIL, so `launch_split` cuts a l
 contiguous index ranges, one Python thread per range (measured 1.9x on 2 cores; docs/references.md).
 Every output element is written by exactly one thread, so the result does not depend on the
 thread count.
+
+Kernels made by `factory(module, name, *args)` are recorded at their first launch, so that a
+later process can launch them without importing warp (bake.native). Code written for both ways
+takes its arguments from an array set: `WARP` (warp arrays over numpy memory, warp structs) or
+`NUMPY` (numpy arrays and bake.native.Structs, kernels from their records or falling back to
+warp), `arrays_for()` picking the one this process can use.
 """
 
 import contextlib
@@ -491,7 +497,7 @@ def launch_many(launches, threads=None, chunks_per_thread=8):
 
     A kernel is a warp kernel, or one of bake.native's (a recorded kernel launched from its
     object file without warp, with numpy arguments; or one that falls back to warp): the chunks
-    are the same either way. A warp kernel made by bake.native.factory is recorded after its
+    are the same either way. A warp kernel made by `factory` is recorded after its
     first launch here.
     """
     from bake import native

@@ -11,13 +11,13 @@ object code on the same bytes, so the same output bits, without warp's Python si
 Two halves:
 
 - **record** (a process that runs warp, `runtime.launch_many`): the first warp launch of a
-  kernel made by `bake.runtime.factory(module, name, *args)` writes a record of it: its object file (relative
-  to warp's versioned cache folder) and that file's sha256, the entry point's symbol, and the
-  C layout of its arguments (arrays, scalars, structs), read from warp's types and checked
-  against the argument struct warp itself built for that launch (every field's offset and size):
-  a layout bake would pack differently from warp is never recorded.
-- **launch** (`Arrays`, the native array set a caller uses while warp is not imported): kernels
-  are looked up by the same factory call. A record is used only if the code version of the
+  kernel made by `bake.runtime.factory(module, name, *args)` writes a record of it: its object
+  file (relative to warp's versioned cache folder) and that file's sha256, the entry point's
+  symbol, and the C layout of its arguments (arrays, scalars, structs), read from warp's types
+  and checked against the argument struct warp itself built for that launch (every field's
+  offset and size): a layout bake would pack differently from warp is never recorded.
+- **launch** (`bake.runtime.NUMPY`, the array set a caller uses while warp is not imported):
+  kernels are looked up by the same factory call. A record is used only if the code version of the
   kernel's module closure (bake.codeversion: its sources and warp's version), the warp version of
   the native libraries, the host CPU (name and features, as warp-clang reports them: an object
   compiled for another CPU kind is never loaded), and the object file's sha256 all match;

@@ -48,6 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.cache import sha256_file
+
 FORMAT = "bake-native-1"
 ENV = "BAKE_NATIVE"
 FOLDER = "native"
@@ -178,11 +180,6 @@ def _code(module):
     return codeversion.code_version((module,), own=("bake.native", "bake.runtime"))
 
 
-def _sha256(path):
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
-
-
 def record(kernel, wp):
     """After warp launched `kernel` on the CPU: write its record if it was made by factory() and
     this process has not written it yet (nothing happens otherwise; every failure is silent)."""
@@ -199,18 +196,17 @@ def record(kernel, wp):
         return
     if rec is None:
         return
+    from bake.fileio import atomic_path
+
     path = _record_path(key)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         if path.exists() and path.read_text() == rec:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(rec)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            Path(tmp).write_text(rec)
     except OSError as exc:  # a read-only cache: nothing recorded, nothing breaks
         log.debug("native: %s not written: %s", path, exc)
-        with contextlib.suppress(OSError):
-            tmp.unlink()
 
 
 def _make_record(kernel, wp, key, count):
@@ -239,7 +235,7 @@ def _make_record(kernel, wp, key, count):
     llvm = wc.runtime.llvm
     return json.dumps({
         "format": FORMAT, "key": list(key), "count": count, "code": _code(key[0]),
-        "warp": wp.config.version, "cpu": _cpu_of(llvm), "object": str(rel), "sha256": _sha256(binary),
+        "warp": wp.config.version, "cpu": _cpu_of(llvm), "object": str(rel), "sha256": sha256_file(binary),
         "symbol": exe.kernel_names[kernel] + "_cpu_forward", "legacy_linker": bool(wp.config.legacy_cpu_linker),
         "names": names, "args": specs}, indent=1, sort_keys=True)
 
@@ -386,7 +382,7 @@ def load(key):
                 or rec["cpu"] != libs.cpu or rec["code"] != _code(key[0])):
             return None
         obj = (_warp_folder() / rec["object"]).resolve()
-        if _sha256(obj) != rec["sha256"]:
+        if sha256_file(obj) != rec["sha256"]:
             return None
         return NativeKernel(rec, libs.function(obj, rec["symbol"], bool(rec["legacy_linker"])))
     except (OSError, KeyError, TypeError, ValueError) as exc:

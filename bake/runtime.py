@@ -25,7 +25,6 @@ warp), `arrays_for()` picking the one this process can use.
 
 import contextlib
 import functools
-import hashlib
 import json
 import logging
 import os
@@ -80,15 +79,25 @@ def _init_quietly(wp):
 _preload = None
 
 
-def preload():
+def preload(native_kernels=()):
     """Start importing warp on a background thread (returns at once).
 
     `import warp` is 0.3-0.5 s of Python (its builtin table) that a command can overlap with
     reading its input; `warp()` then only initialises. Only the import runs there: wp.init()
     silences file descriptor 2 for a moment and stays on the calling thread. Warp's imports
     never reach bake's modules, so the two threads cannot wait on each other's import locks.
+
+    `native_kernels`: the kernel modules of a command that can launch them without warp
+    (bake.native): when they will probably launch natively, warp is not imported at all (an
+    import under way would make every launch go through warp) and warp's native libraries are
+    made ready on the thread instead.
     """
     global _preload
+    if native_kernels:
+        from bake import native
+
+        if native.expected(native_kernels):
+            return
     with _lock:
         if _wp is None and _preload is None and "warp" not in sys.modules:
             _preload = threading.Thread(target=_import_warp, name="bake-warp-import", daemon=True)
@@ -142,11 +151,6 @@ def _stat_key(st, now):
     return [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]
 
 
-def _sha256(path):
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
-
-
 def _guarded_files(folder):
     """The files of a module folder that warp reads on a cached load (all but the sources)."""
     return sorted(e.name for e in os.scandir(folder) if not e.name.endswith(SOURCE_SUFFIXES)
@@ -183,7 +187,7 @@ def _record(folder, names, now):
     rec = {}
     for name in names:
         p = os.path.join(folder, name)
-        rec[name] = [_sha256(p), _stat_key(os.stat(p), now)]
+        rec[name] = [cache.sha256_file(p), _stat_key(os.stat(p), now)]
     return rec
 
 
@@ -245,7 +249,7 @@ def _check_folder(folder, rec, now):
             st = os.stat(p)
             if stat != [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]:
                 hashed += 1
-                if _sha256(p) != digest:
+                if cache.sha256_file(p) != digest:
                     return False, None, hashed, True
                 changed |= stat != _stat_key(st, now)
             new[fname] = [digest, _stat_key(st, now)]

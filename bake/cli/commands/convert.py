@@ -75,10 +75,9 @@ def command(src, out, to, size, density, exposure, fmt, bc6h, overrange, as_json
 
         pixel_type(out, fmt)
     t0 = time.perf_counter()
-    from bake import native
-
-    if not native.expected(("bake.kernels.resample", "bake.kernels.chain")):  # kernels recorded by an earlier run are launched without warp (bake.native)
-        runtime.preload()  # else warp's import overlaps the read (as in specular)
+    # warp's import overlaps the read (as in specular), unless the kernels recorded by an earlier
+    # run launch without it (bake.native)
+    runtime.preload(native_kernels=("bake.kernels.resample", "bake.kernels.chain"))
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
     size = size or default_size(env, to)

@@ -85,10 +85,9 @@ def command(src, out, basis, window, frame, normal, size, sg_sharpness, fmt, bc6
     normal = _parse_normal(normal)
 
     t0 = time.perf_counter()
-    from bake import native
-
-    if not native.expected(("bake.kernels.sh",)):  # recorded kernels launch without warp (bake.native)
-        runtime.preload()  # else warp's import overlaps the read (as in specular)
+    # warp's import overlaps the read (as in specular), unless the recorded kernels launch
+    # without it (bake.native)
+    runtime.preload(native_kernels=("bake.kernels.sh",))
     env = load_input(src, from_layout, nonfinite, colorspace, working_space)
     t1 = time.perf_counter()
     product = get("irradiance")

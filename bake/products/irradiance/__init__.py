@@ -307,12 +307,8 @@ def _project_latlong(env: EnvMap, order, Mnp):
     arrays = runtime.arrays_for()
     kernel = arrays.kernels("bake.kernels.sh", "make_project_latlong", n)
     out = np.empty((h, 2 * n + 1, 3), np.float64)
-    args = [np.ascontiguousarray(env.data.reshape(h, w, 3)), cos_t, sin_t, out]
-    if not arrays.native:
-        wp = runtime.warp()
-        args = [wp.array(args[0], dtype=wp.vec3, device="cpu", copy=False),
-                *(wp.array(a, dtype=wp.float64, device="cpu", copy=False) for a in args[1:])]
-    runtime.launch_split(kernel, h, args)
+    rad = np.ascontiguousarray(env.data.reshape(h, w, 3))
+    runtime.launch_split(kernel, h, [arrays.view(rad, "vec3"), *(arrays.view(a, "float64") for a in (cos_t, sin_t, out))])
     # float64 sum over rows in a fixed order: the same bits for any thread count
     return np.einsum("rik,rkc->ic", W, out)
 

@@ -342,8 +342,14 @@ def level_error(noise, blur, floor, cut=0.0, norm=0.0):
     normaliser against the exact convolution's (normaliser.py: int W against its texel-centre sum),
     deterministic, at the replica subset too; the spot check's floor, where there is one, is measured
     against the exact convolution and so holds both at its own texels already: the larger stands."""
-    rest = max(floor, float(np.hypot(cut, norm)))
+    rest = fixed_floor(floor, cut, norm)
     return float(np.sqrt(noise * noise + blur * blur + rest * rest))
+
+
+def fixed_floor(floor, cut=0.0, norm=0.0):
+    """The part of a level's estimate that no sample count lowers: the spot check's floor, or the
+    light cut's and the normaliser's errors together, whichever is larger (level_error)."""
+    return max(floor, float(np.hypot(cut, norm)))
 
 
 # The cut-error pass reads every light, so its cost is texels x lights (the warehouse's 256 chain:
@@ -1075,10 +1081,9 @@ def prefilter(
             down, rdown = (downs[0].numpy(), downs[1].numpy()[None]) if downs else (None, None)
             floor = 0.0 if spot_out is None else spot_floor(data, spot_out.numpy(), rep, probe, index, spot_index, omega,
                                                             down, rdown)
-            cut = None if diff is None else cut_error_pass(data, diff, index, omega,
-                                                           np.hypot(replica_noise(data, rep, index, omega), floor), threads)
-            res[lev] = (data, replica_noise(data, rep, index, omega), blur_bias(data, probe, index, omega, rep, down, rdown),
-                        floor, spot_out is not None, cut)
+            noise = replica_noise(data, rep, index, omega)
+            cut = None if diff is None else cut_error_pass(data, diff, index, omega, np.hypot(noise, floor), threads)
+            res[lev] = (data, noise, blur_bias(data, probe, index, omega, rep, down, rdown), floor, spot_out is not None, cut)
             if normaliser_for(lev, index, h, w) is not None:  # (gated by the rest of the estimate: normaliser.py)
                 norms[lev] = normalisers[lev].error(data, omega, level_error(*res[lev][1:4], cut or 0.0))
             if split.get(lev):  # the allocation's per-region shares of this run's estimate (regions.py)
@@ -1139,7 +1144,7 @@ def prefilter(
                 # measured again at the next count, and a level still short at the cap is warned of.
                 # (the light cut's error does not fall with S: counted with them, it asks for more
                 # samples than needed, never fewer; at eps 1/16 it is < 0.1 % on the bench panoramas)
-                b2 = blur * blur + max(floor, float(np.hypot(cut or 0.0, norms.get(lev, 0.0)))) ** 2
+                b2 = blur * blur + fixed_floor(floor, cut or 0.0, norms.get(lev, 0.0)) ** 2
                 e2 = bound * bound
                 x = 2.0 * e2 / (noise * noise + np.sqrt(noise ** 4 + 4.0 * b2 * e2))
                 need = int(np.ceil(n / x * MAX_ERROR_MARGIN)) if np.ndim(n) == 0 else 0

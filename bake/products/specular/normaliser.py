@@ -92,12 +92,13 @@ def cube_directions(h, w, index):
 def cube_solid_angles(h, w, index):
     """Exact solid angles of a cube's flat texel indices (bake/layouts/cube.py texel_solid_angle:
     A(s, t) = atan2(s t, sqrt(s^2 + t^2 + 1)) at the texel's corners; every face has the same)."""
+    from bake.layouts.cube import _area
+
     index = np.asarray(index, np.int64)
     x, y = index % w, (index // w) % h
 
     def area(i, j):
-        s, t = -1.0 + 2.0 * i / w, -1.0 + 2.0 * j / h
-        return np.arctan2(s * t, np.sqrt(s * s + t * t + 1.0))
+        return _area(-1.0 + 2.0 * i / w, -1.0 + 2.0 * j / h)
 
     return area(x + 1, y + 1) - area(x, y + 1) - area(x + 1, y) + area(x, y)
 
